@@ -1,0 +1,475 @@
+"""Index-to-little finger articulation: the coupled-angle inverse kinematics (thesis 3.1.4.1).
+
+Geometry (SPEC "Hand model"). A finger has three phalanges of length u and moves in the
+(z_H, y_H) plane through its base B, x held at B's x. The thesis draws this plane as its
+own (x, y) (Figs 3.3-3.7, 4.9): its y is the finger's straight direction and its x the side
+the finger curls to. Here the mapping is
+
+    thesis x  <->  (z_H - z_B) / u      (curling towards the cameras, +z_H)
+    thesis y  <->  (y_H - y_B) / u      (the straight finger, up in the image)
+
+so in-plane coordinates ``(a, b) = ((z - z_B)/u, (y - y_B)/u)`` are "thesis units". Angles
+are measured from +y_H towards +z_H: theta1 is the first phalanx's angle from y_H, beta the
+flexion at P1 and alpha the flexion at P2 (each adds to the direction of the next
+phalanx), so the finger points along theta1, theta1+beta, theta1+beta+alpha.
+
+For a target T the poses with the tip on T form a one-parameter family in theta1: P1 is at
+angle theta1 on the unit circle and the two remaining phalanges reach T in closed form,
+taking the elbow that bends towards +z_H (alpha >= 0). The coupling asks
+alpha / beta = q(d) = c0 + c1 d + c2 d^2 with d = |T - B| / (3u). We solve
+g(theta1) = alpha - q beta = 0 (continuous, unlike the ratio, which has a pole where beta
+crosses zero); any root has beta = alpha / q > 0.
+
+* ``method="root"`` (default): for 1 < |T|/u < 3 the bracket is analytic. At the smallest
+  theta1 that still reaches T the last two phalanges are straight (alpha = 0, beta > 0, so
+  g < 0); with P1 on the line B-T, beta = -alpha/2 < 0 and g > 0. Closer targets bracket by
+  a coarse 12-pose scan of theta1. Illinois regula falsi refines until
+  |alpha/beta - q| <= dift (or max_iterations; the closest pose is kept). Targets nearer
+  than one phalanx can lie where no pose meets the coupling (e.g. the folded finger's
+  alpha/beta is 1 at the base while q(0) = 0.23): the closest pose is kept and flagged.
+* ``method="thesis"``: the thesis's search. theta1 starts at half the angle of B-T from y;
+  if alpha/beta < q theta1 grows by half, if it is larger theta1 is halved, until within
+  DifT or ``max_iterations``, keeping the closest pose. (The thesis's prose, step x a/b,
+  has this direction; its two pseudo-code lines compare the other way round, which would
+  move away from the solution, so the prose is followed.)
+
+Solution space (thesis Fig. 3.7, 3.1.4.1.3), thesis units, closed curve:
+right side (a >= 0): y >= 0 the reach circle a^2 + b^2 = 3^2; y < 0 the ellipse with semi-axes
+3 along a and 3/2 along b, a^2 + (2b)^2 = 3^2 (the thesis prints "(3/2)^2"; only semi-axes
+3 and 3/2 join the neighbouring curves at (3, 0) and (0, -3/2), so that is the reading).
+Left side (a < 0): y >= 1 the circle a^2 + (b-1)^2 = 2^2 (first phalanx straight, the other
+two swept back); 0 <= y < 1 the line b = -2a - 3 from (-2, 1) to (-3/2, 0) (the thesis's
+"y = 2x - 3" has lost the sign: with a < 0 only this line joins its neighbours);
+y < 0 the circle a^2 + b^2 = (3/2)^2. A target outside is moved to the nearest point of this
+boundary (the thesis's "projection"), and reported as clamped.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+_PI = math.pi
+_NAN_JOINTS = np.full((4, 3), np.nan)
+
+
+@dataclass
+class FingerSolution:
+    """One finger's articulation.
+
+    joints: (4, 3) mm in H: base, P1, P2, tip (NaN when the input was unusable).
+    theta1, beta, alpha: radians (see module docstring).
+    iterations: candidate poses evaluated by the search (for the root method this includes
+        the 12-pose bracketing scan used for targets nearer than one phalanx;
+        ``max_iterations`` caps the refinement / the thesis loop).
+    clamped: the target lay outside the solution space and was moved onto its boundary.
+    converged: |alpha/beta - q(d)| <= dift was reached.
+    residual: |alpha/beta - q(d)| of the returned pose (0 for the straight finger).
+    flag: "" normally; otherwise a one-line reason (degenerate input, no root, ...).
+    target: (3,) mm in H, the target actually used (in the finger plane, after clamping).
+    """
+
+    joints: np.ndarray
+    theta1: float
+    beta: float
+    alpha: float
+    iterations: int
+    clamped: bool
+    converged: bool
+    residual: float
+    flag: str = ""
+    target: np.ndarray | None = None
+
+    @property
+    def reason(self) -> str:
+        return self.flag
+
+
+def finger_fk(base: np.ndarray, u: float, theta1: float, beta: float, alpha: float) -> np.ndarray:
+    """Forward kinematics: (4, 3) mm in H (base, P1, P2, tip) from the three angles (rad)."""
+    bx, by, bz = (float(c) for c in base)
+    p1a = math.sin(theta1)
+    p1b = math.cos(theta1)
+    p2a = p1a + math.sin(theta1 + beta)
+    p2b = p1b + math.cos(theta1 + beta)
+    ta = p2a + math.sin(theta1 + beta + alpha)
+    tb = p2b + math.cos(theta1 + beta + alpha)
+    return np.array([[bx, by, bz],
+                     [bx, by + u * p1b, bz + u * p1a],
+                     [bx, by + u * p2b, bz + u * p2a],
+                     [bx, by + u * tb, bz + u * ta]])
+
+
+# ----------------------------------------------------------------------------- solution space
+
+_E_A, _E_B = 3.0, 1.5  # semi-axes of the lower-right ellipse (along a, along b)
+
+
+def in_solution_space(a: float, b: float) -> bool:
+    """True when the in-plane point (a, b) (thesis units) lies in the Fig. 3.7 region."""
+    if a >= 0.0:
+        if b >= 0.0:
+            return a * a + b * b <= 9.0
+        return (a / _E_A) ** 2 + (b / _E_B) ** 2 <= 1.0
+    if b >= 1.0:
+        return a * a + (b - 1.0) ** 2 <= 4.0
+    if b >= 0.0:
+        return a >= -(b + 3.0) / 2.0
+    return a * a + b * b <= 2.25
+
+
+def _nearest_on_arc(a: float, b: float, ca: float, cb: float, r: float,
+                    ok, ends) -> tuple[float, float]:
+    da, db = a - ca, b - cb
+    n = math.hypot(da, db)
+    if n > 0.0:
+        pa, pb = ca + r * da / n, cb + r * db / n
+        if ok(pa, pb):
+            return pa, pb
+    return min(ends, key=lambda e: (e[0] - a) ** 2 + (e[1] - b) ** 2)
+
+
+def _nearest_on_ellipse_q4(a: float, b: float) -> tuple[float, float]:
+    """Nearest point of the ellipse quarter a >= 0, b <= 0 (semi-axes 3, 1.5)."""
+    if a < 0.0 or b > 0.0:
+        ends = ((_E_A, 0.0), (0.0, -_E_B))
+        return min(ends, key=lambda e: (e[0] - a) ** 2 + (e[1] - b) ** 2)
+    # Fixed-point iteration on the parameter angle (stays on the ellipse; converges fast for
+    # points outside it, which is the only use here).
+    px, py = abs(a), abs(b)
+    tx = ty = 0.70710678118654752
+    ea, eb = _E_A, _E_B
+    for _ in range(6):
+        x, y = ea * tx, eb * ty
+        ex = (ea * ea - eb * eb) * tx ** 3 / ea
+        ey = (eb * eb - ea * ea) * ty ** 3 / eb
+        rx, ry = x - ex, y - ey
+        qx, qy = px - ex, py - ey
+        r, q = math.hypot(rx, ry), math.hypot(qx, qy)
+        tx = min(1.0, max(0.0, (qx * r / q + ex) / ea))
+        ty = min(1.0, max(0.0, (qy * r / q + ey) / eb))
+        t = math.hypot(tx, ty)
+        tx, ty = tx / t, ty / t
+    return ea * tx, -eb * ty
+
+
+def clamp_to_solution_space(a: float, b: float) -> tuple[float, float, bool]:
+    """Move (a, b) (thesis units) onto the Fig. 3.7 boundary if outside; (a', b', clamped)."""
+    if in_solution_space(a, b):
+        return a, b, False
+    cands = (
+        _nearest_on_arc(a, b, 0.0, 0.0, 3.0, lambda pa, pb: pa >= 0.0 and pb >= 0.0,
+                        ((3.0, 0.0), (0.0, 3.0))),
+        _nearest_on_ellipse_q4(a, b),
+        _nearest_on_arc(a, b, 0.0, 1.0, 2.0, lambda pa, pb: pa <= 0.0 and pb >= 1.0,
+                        ((0.0, 3.0), (-2.0, 1.0))),
+        _nearest_on_segment(a, b, (-2.0, 1.0), (-1.5, 0.0)),
+        _nearest_on_arc(a, b, 0.0, 0.0, 1.5, lambda pa, pb: pa <= 0.0 and pb <= 0.0,
+                        ((-1.5, 0.0), (0.0, -1.5))),
+    )
+    pa, pb = min(cands, key=lambda e: (e[0] - a) ** 2 + (e[1] - b) ** 2)
+    return pa, pb, True
+
+
+def _nearest_on_segment(a: float, b: float, p: tuple[float, float], q: tuple[float, float]):
+    va, vb = q[0] - p[0], q[1] - p[1]
+    t = ((a - p[0]) * va + (b - p[1]) * vb) / (va * va + vb * vb)
+    t = min(1.0, max(0.0, t))
+    return p[0] + t * va, p[1] + t * vb
+
+
+def solution_space_boundary(n: int = 60) -> np.ndarray:
+    """(M, 2) points (a, b) in thesis units tracing the closed Fig. 3.7 boundary."""
+    pts: list[tuple[float, float]] = []
+    for t in np.linspace(_PI / 2, 0.0, n):           # reach circle, top to right
+        pts.append((3 * math.cos(t), 3 * math.sin(t)))
+    for t in np.linspace(0.0, -_PI / 2, n):          # ellipse, right to bottom
+        pts.append((_E_A * math.cos(t), _E_B * math.sin(t)))
+    for t in np.linspace(-_PI / 2, -_PI, n):         # small circle, bottom to left
+        pts.append((1.5 * math.cos(t), 1.5 * math.sin(t)))
+    pts.append((-2.0, 1.0))                          # line b = -2a - 3
+    for t in np.linspace(_PI, _PI / 2, n):           # circle about (0, 1), left to top
+        pts.append((2 * math.cos(t), 1.0 + 2 * math.sin(t)))
+    return np.array(pts)
+
+
+# ----------------------------------------------------------------------------- the solver
+
+def _pose_rel(th: float, D: float) -> tuple[float, float]:
+    """(alpha, beta) for first-phalanx angle ``th`` relative to the target direction.
+
+    Frame turned so that the target is at (0, D) (units of u). Returns alpha = NaN when
+    the last two phalanges cannot reach the target from P1 (|T - P1| > 2).
+    """
+    s = math.sin(th)
+    va = -s
+    vb = D - math.cos(th)
+    half = 0.5 * math.sqrt(va * va + vb * vb)
+    if half > 1.0:
+        if half > 1.0 + 1e-12:
+            return math.nan, math.nan
+        half = 1.0
+    alpha = 2.0 * math.acos(half)
+    beta = math.atan2(va, vb) - 0.5 * alpha - th
+    return alpha, beta
+
+
+def _result(base, u, tA, tB, theta_t, th, alpha, beta, iters, clamped, converged, residual, flag):
+    theta1 = theta_t + th
+    joints = finger_fk(base, u, theta1, beta, alpha)
+    # The tip comes out of the chain within float rounding; pin it to the target exactly.
+    joints[3, 1] = base[1] + u * tB
+    joints[3, 2] = base[2] + u * tA
+    return FingerSolution(joints=joints, theta1=theta1, beta=beta, alpha=alpha,
+                          iterations=iters, clamped=clamped, converged=converged,
+                          residual=residual, flag=flag, target=joints[3].copy())
+
+
+def _flagged(base, reason: str, clamped: bool = False) -> FingerSolution:
+    b = np.asarray(base, dtype=float).reshape(-1)[:3]
+    j = _NAN_JOINTS.copy()
+    if b.shape == (3,) and np.isfinite(b).all():
+        j[0] = b
+    return FingerSolution(joints=j, theta1=math.nan, beta=math.nan, alpha=math.nan,
+                          iterations=0, clamped=clamped, converged=False,
+                          residual=math.nan, flag=reason, target=None)
+
+
+def solve_finger(target: np.ndarray, base: np.ndarray, u: float,
+                 coupling: tuple[float, float, float] | list[float] = (0.23, 1.73, 1.5),
+                 dift: float = 0.5, max_iterations: int = 24,
+                 method: str = "root", d_from: str = "base",
+                 trace: list | None = None) -> FingerSolution:
+    """Articulate one of the four fingers so that its tip lies on ``target``.
+
+    target, base: (3,) mm in H; u: phalanx length in mm; coupling: (c0, c1, c2);
+    dift: accepted |alpha/beta - q(d)|; max_iterations: cap on evaluated poses;
+    method: "root" (bracketing + Illinois) or "thesis" (halve / grow-by-half search).
+    d_from: "base" (SPEC: d = |T - B| / 3u) or, for method "thesis" only, "p1": the
+    thesis's Table 1 evaluates q at d = |T - P1| / 3u of each candidate (its rows are
+    reproduced to 6 digits that way); ``residual``/``converged`` then refer to that q.
+    trace: if a list, one (theta1, alpha, beta, difference) tuple per evaluated pose is
+    appended (difference = |alpha/beta - q|, inf when beta <= 0).
+    Never raises for bad numbers: a flagged result (``flag`` set, NaN joints) instead.
+    """
+    try:
+        tx, ty, tz = (float(c) for c in target)
+        bx, by, bz = (float(c) for c in base)
+        u = float(u)
+        c0, c1, c2 = (float(c) for c in coupling)
+    except (TypeError, ValueError):
+        return _flagged(np.full(3, np.nan), "target, base, u or coupling is not numeric")
+    if not all(math.isfinite(v) for v in (tx, ty, tz)):
+        return _flagged(base, "target is not finite (NaN/inf)")
+    if not all(math.isfinite(v) for v in (bx, by, bz, c0, c1, c2)):
+        return _flagged(base, "base or coupling is not finite (NaN/inf)")
+    if not (u > 0.0 and math.isfinite(u)):
+        return _flagged(base, f"phalanx length must be positive, got {u}")
+    if method not in ("root", "thesis"):
+        return _flagged(base, f"unknown method {method!r} (root or thesis)")
+    max_iterations = max(1, int(max_iterations))
+    basev = (bx, by, bz)
+
+    # Into the finger plane (x held at the base's), in units of u: a along z_H, b along y_H.
+    a0 = (tz - bz) / u
+    b0 = (ty - by) / u
+    tA, tB, clamped = clamp_to_solution_space(a0, b0)
+    D = math.hypot(tA, tB)
+    d = D / 3.0
+    q = c0 + c1 * d + c2 * d * d
+    if D < 1e-9:
+        # Every pose with the tip on the base is the same folded triangle (alpha = beta = 2pi/3).
+        a = b = 2.0 * _PI / 3.0
+        return _result(basev, u, tA, tB, 0.0, 0.0, a, b, 0, clamped, abs(1.0 - q) <= dift,
+                       abs(1.0 - q), "target at the finger base: folded pose, coupling not enforced")
+    theta_t = math.atan2(tA, tB)
+    if D >= 3.0 - 1e-12:
+        # Full reach: the only pose is the straight finger; alpha = beta = 0 meets the coupling
+        # in the limit, so the residual is reported as 0.
+        return _result(basev, u, tA * 3.0 / D, tB * 3.0 / D, theta_t, 0.0, 0.0, 0.0, 0,
+                       clamped, True, 0.0, "")
+    if q <= 0.0:
+        flag = f"coupling gives q(d) = {q:.3g} <= 0 at d = {d:.3f}: no pose can meet it"
+        return _closest_by_scan(basev, u, tA, tB, theta_t, D, q, clamped, flag)
+    if method == "thesis":
+        return _solve_thesis(basev, u, tA, tB, theta_t, D, (c0, c1, c2), q, dift, max_iterations,
+                             clamped, d_from == "p1", trace)
+    return _solve_root(basev, u, tA, tB, theta_t, D, q, dift, max_iterations, clamped, trace)
+
+
+def _residual(alpha: float, beta: float, q: float) -> float:
+    if beta > 0.0 and alpha == alpha:
+        return abs(alpha / beta - q)
+    return math.inf
+
+
+def _scan(D: float, q: float, n: int = 12):
+    """Samples (th, g, alpha, beta) over th in [-pi, 0) for targets closer than one phalanx."""
+    out = []
+    for k in range(n):
+        th = -1e-9 - (_PI - 2e-9) * k / (n - 1)
+        al, be = _pose_rel(th, D)
+        out.append((th, al - q * be, al, be))
+    return out
+
+
+def _closest_by_scan(base, u, tA, tB, theta_t, D, q, clamped, flag, iters=0):
+    samples = _scan(D, q) if D <= 1.0 else [
+        (th, 0.0, *_pose_rel(th, D))
+        for th in (-_reach_half_width(D) * k / 23.0 for k in range(24))]
+    best = min(samples, key=lambda s: (_residual(s[2], s[3], q), abs(s[1])))
+    th, _, al, be = best
+    r = _residual(al, be, q)
+    return _result(base, u, tA, tB, theta_t, th, al, be, iters + len(samples), clamped, False,
+                   r if math.isfinite(r) else math.nan, flag)
+
+
+def _reach_half_width(D: float) -> float:
+    """Largest |th| (relative to the target direction) from which P1 still reaches T."""
+    c = (D * D - 3.0) / (2.0 * D)
+    return _PI if c <= -1.0 else math.acos(min(1.0, c))
+
+
+def _solve_root(base, u, tA, tB, theta_t, D, q, dift, max_iter, clamped,
+                trace=None) -> FingerSolution:
+    if D > 1.0:
+        lo = -_reach_half_width(D)
+        al, be = _pose_rel(lo, D)
+        if al != al:  # rounding at the reach limit
+            al, be = 0.0, math.atan2(math.sin(-lo), D - math.cos(lo)) - lo
+        glo = al - q * be
+        hi = 0.0
+        ahi = 2.0 * math.acos(min(1.0, 0.5 * (D - 1.0)))
+        ghi = ahi * (1.0 + 0.5 * q)
+        iters = 0
+    else:
+        samples = _scan(D, q)
+        iters = len(samples)
+        bracket = None
+        for s0, s1 in zip(samples, samples[1:]):  # from th = 0 downwards: first sign change
+            if s0[1] == s0[1] and s1[1] == s1[1] and (s0[1] > 0.0) != (s1[1] > 0.0):
+                bracket = (s1, s0)
+                break
+        if bracket is None:
+            return _closest_by_scan(base, u, tA, tB, theta_t, D, q, clamped,
+                                    "no pose meets the coupling for this target; closest kept")
+        (lo, glo, _, _), (hi, ghi, _, _) = bracket
+    # Illinois regula falsi on g = alpha - q beta over [lo, hi]; g(lo), g(hi) of opposite sign.
+    best = None
+    side = 0
+    n = 0
+    while n < max_iter:
+        th = (lo * ghi - hi * glo) / (ghi - glo) if ghi != glo else 0.5 * (lo + hi)
+        if not (min(lo, hi) < th < max(lo, hi)):
+            th = 0.5 * (lo + hi)
+        al, be = _pose_rel(th, D)
+        n += 1
+        g = al - q * be
+        r = _residual(al, be, q)
+        if trace is not None:
+            trace.append((theta_t + th, al, be, r))
+        if best is None or r < best[0]:
+            best = (r, th, al, be)
+        if r <= dift or g == 0.0 or abs(hi - lo) < 1e-15:
+            break
+        if (g > 0.0) == (ghi > 0.0):
+            hi, ghi = th, g
+            if side == 1:
+                glo *= 0.5
+            side = 1
+        else:
+            lo, glo = th, g
+            if side == -1:
+                ghi *= 0.5
+            side = -1
+    r, th, al, be = best  # type: ignore[misc]
+    conv = r <= dift
+    flag = "" if conv else f"coupling not met within {max_iter} iterations; closest kept"
+    return _result(base, u, tA, tB, theta_t, th, al, be, iters + n, clamped, conv, r, flag)
+
+
+def _solve_thesis(base, u, tA, tB, theta_t, D, coupling, q, dift, max_iter, clamped,
+                  d_from_p1=False, trace=None) -> FingerSolution:
+    """Thesis 3.1.4.1.1 step iii-x: theta1 = theta/2, then halve or grow by half.
+
+    ``iterations`` counts the poses evaluated (the thesis's loop count, Table 1 rows); a
+    theta1 from which the last two phalanges cannot reach T is not a pose (the thesis's
+    acos would fail there) and only moves theta1 on, within a cap of 4 * max_iter steps.
+    """
+    theta1 = 0.5 * theta_t
+    if theta1 == 0.0:
+        theta1 = 1e-3  # a straight-up target: halving/growing zero would never move
+    best = None
+    n = 0
+    loops = 0
+    while n < max_iter and loops < 4 * max_iter:
+        loops += 1
+        th = theta1 - theta_t
+        al, be = _pose_rel(th, D)
+        if al == al:
+            n += 1
+        if al != al:
+            # P1 turned too far to reach T with the other two phalanges: move towards T.
+            increase = theta1 < theta_t
+        else:
+            if d_from_p1:
+                d = math.hypot(tA - math.sin(theta1), tB - math.cos(theta1)) / 3.0
+                q = coupling[0] + coupling[1] * d + coupling[2] * d * d
+            r = _residual(al, be, q)
+            if trace is not None:
+                trace.append((theta1, al, be, r))
+            if best is None or r < best[0]:
+                best = (r, th, al, be)
+            if r <= dift:
+                break
+            # alpha/beta < q: theta1 must grow (thesis step x b). beta <= 0 lies past the
+            # pole of the ratio, i.e. "too large" (step x a).
+            increase = be > 0.0 and al / be < q
+        # The thesis scales theta1 (it assumes theta1 > 0); for a hyperextended first
+        # phalanx (theta1 < 0, targets left of the y axis) the same scaling of the magnitude
+        # moves the other way, so the factor is chosen by the wanted direction.
+        grow = increase == (theta1 > 0.0)
+        theta1 = theta1 * 1.5 if grow else theta1 * 0.5
+    if best is None or not math.isfinite(best[0]):
+        q = coupling[0] + coupling[1] * D / 3.0 + coupling[2] * (D / 3.0) ** 2
+        fallback = _solve_root(base, u, tA, tB, theta_t, D, q, dift, max_iter, clamped)
+        fallback.iterations += n
+        fallback.converged = False
+        fallback.flag = "thesis search found no valid pose; root solver's pose kept"
+        return fallback
+    r, th, al, be = best
+    conv = r <= dift
+    flag = "" if conv else f"coupling not met within {max_iter} iterations; closest kept"
+    return _result(base, u, tA, tB, theta_t, th, al, be, n, clamped, conv, r, flag)
+
+
+def coupled_angles(theta1: float, beta: float,
+                   coupling: tuple[float, float, float] = (0.23, 1.73, 1.5)) -> tuple[float, float, float]:
+    """(theta1, beta, alpha) with alpha chosen so alpha/beta = q(d) of the resulting pose.
+
+    Handy for synthetic motion: pick theta1 and beta, get a pose that satisfies the coupling.
+    Bisection on alpha in [0, pi] (d falls as alpha grows, so the fixed point is unique
+    enough for rendering). beta <= 0 gives the straight distal joint (alpha = 0).
+    """
+    if beta <= 0.0:
+        return theta1, beta, 0.0
+    c0, c1, c2 = coupling
+
+    def f(al: float) -> float:
+        pa = 1.0 + math.cos(beta) + math.cos(beta + al)
+        pb = math.sin(beta) + math.sin(beta + al)
+        d = math.hypot(pa, pb) / 3.0
+        return al - (c0 + c1 * d + c2 * d * d) * beta
+
+    lo, hi = 0.0, _PI
+    if f(hi) < 0.0:
+        return theta1, beta, hi
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if f(mid) > 0.0:
+            hi = mid
+        else:
+            lo = mid
+    return theta1, beta, 0.5 * (lo + hi)

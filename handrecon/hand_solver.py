@@ -1,0 +1,231 @@
+"""The whole hand per frame: start-pose initialisation, then five IK solves (pipeline step 7).
+
+:class:`HandSolver` takes fingertip marker positions in the LEFT CAMERA frame (mm) and
+returns every finger's joints (base, P1, P2, tip) in the same frame. Until it has seen
+``start_frames`` frames with all five markers it only collects (SPEC start pose:
+B_f = mean tip - 3 u_f dir_f). The hand is then assumed fixed (thesis).
+
+After initialisation a finger whose tip is missing (None or non-finite) this frame gets
+``joints[f] = None`` and ``flags[f] = "not tracked"``: the tracker already carries a
+predicted position when it has one, so a None here means there is nothing to pose.
+
+:func:`pose_hand` is the forward direction, used by the synthetic rig: a palm placement
+and per-finger angles give all joints, with the start pose exactly as the solver assumes.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Mapping
+
+import numpy as np
+
+from . import FINGERS
+from .finger_ik import coupled_angles, finger_fk, in_solution_space, solve_finger
+from .hand_model import HandModel, base_layout, camera_to_hand, default_hand_model, hand_to_camera
+from .thumb_ik import solve_thumb, thumb_fk, thumb_params_from_direction
+
+
+@dataclass
+class HandPose:
+    """One frame's articulation.
+
+    initialised: the bases are known. status: "collecting start pose k/N ..." or "ready".
+    joints: finger -> (4, 3) mm in the left camera frame (base, P1, P2, tip), or None.
+    clamped: the target was moved onto the solution space's boundary.
+    iterations: evaluated poses of the finger search (0 for the thumb, solved directly).
+    flags: "" or a one-line reason ("not tracked", degenerate input, no root, ...).
+    """
+
+    initialised: bool
+    status: str
+    joints: dict[str, np.ndarray | None] = field(default_factory=dict)
+    clamped: dict[str, bool] = field(default_factory=dict)
+    iterations: dict[str, int] = field(default_factory=dict)
+    flags: dict[str, str] = field(default_factory=dict)
+
+
+def _as_point(p) -> np.ndarray | None:
+    if p is None:
+        return None
+    try:
+        a = np.asarray(p, dtype=float).reshape(3)
+    except (TypeError, ValueError):
+        return None
+    return a if np.isfinite(a).all() else None
+
+
+class HandSolver:
+    """Stateful per-frame hand articulation.
+
+    model: the validated hand model. method: "root" (default) or "thesis" for the four
+    fingers. ``bases`` (finger -> (3,) mm in H) is set once initialised.
+    """
+
+    def __init__(self, model: HandModel, method: str = "root") -> None:
+        self.model = model
+        self.method = method
+        self.bases: dict[str, np.ndarray] | None = None
+        self._sum = {f: np.zeros(3) for f in FINGERS}
+        self._count = 0
+
+    @property
+    def initialised(self) -> bool:
+        return self.bases is not None
+
+    def bases_camera(self) -> dict[str, np.ndarray] | None:
+        """Finger bases (3,) mm in the left camera frame, or None before initialisation."""
+        if self.bases is None:
+            return None
+        return {f: hand_to_camera(b) for f, b in self.bases.items()}
+
+    def reset(self) -> None:
+        """Forget the start pose; the next frames collect it again."""
+        self.bases = None
+        self._sum = {f: np.zeros(3) for f in FINGERS}
+        self._count = 0
+
+    def initialise_from_tips(self, mean_tips_cam: Mapping[str, np.ndarray]) -> None:
+        """Set the bases from start-pose tips (3,) mm camera frame: B = tip - 3 u dir."""
+        bases = {}
+        for f in FINGERS:
+            tip_h = camera_to_hand(np.asarray(mean_tips_cam[f], dtype=float))
+            bases[f] = tip_h - 3.0 * self.model.phalanx_mm[f] * self.model.start_direction(f)
+        self.bases = bases
+
+    def update(self, tips: Mapping[str, np.ndarray | None]) -> HandPose:
+        """Pose the hand for one frame of fingertip positions ((3,) mm camera frame or None)."""
+        pts = {f: _as_point(tips.get(f)) for f in FINGERS}
+        n_need = self.model.start_frames
+        if self.bases is None:
+            if all(p is not None for p in pts.values()):
+                for f in FINGERS:
+                    self._sum[f] += pts[f]
+                self._count += 1
+            if self._count < n_need:
+                missing = [f for f in FINGERS if pts[f] is None]
+                extra = f", waiting for {', '.join(missing)}" if missing else ""
+                return HandPose(False, f"collecting start pose {self._count}/{n_need}{extra}",
+                                joints={f: None for f in FINGERS},
+                                clamped={f: False for f in FINGERS},
+                                iterations={f: 0 for f in FINGERS},
+                                flags={f: "not initialised" for f in FINGERS})
+            self.initialise_from_tips({f: self._sum[f] / self._count for f in FINGERS})
+        return self._solve(pts)
+
+    def _solve(self, pts: dict[str, np.ndarray | None]) -> HandPose:
+        m = self.model
+        assert self.bases is not None
+        pose = HandPose(True, "ready")
+        for f in FINGERS:
+            p = pts[f]
+            if p is None:
+                pose.joints[f], pose.clamped[f], pose.iterations[f] = None, False, 0
+                pose.flags[f] = "not tracked"
+                continue
+            t_h = camera_to_hand(p)
+            if f == "thumb":
+                s = solve_thumb(t_h, self.bases[f], m.phalanx_mm[f])
+                joints, clamped, iters, flag = s.joints, s.clamped, 0, s.flag
+            else:
+                s = solve_finger(t_h, self.bases[f], m.phalanx_mm[f], m.coupling, m.dift,
+                                 m.max_iterations, method=self.method)
+                joints, clamped, iters, flag = s.joints, s.clamped, s.iterations, s.flag
+            ok = bool(np.isfinite(joints).all())
+            pose.joints[f] = hand_to_camera(joints) if ok else None
+            pose.clamped[f] = clamped
+            pose.iterations[f] = iters
+            pose.flags[f] = flag
+        return pose
+
+
+# ----------------------------------------------------------------------------- forward: synthetic hands
+
+def pose_hand(model: HandModel, palm_center_cam: np.ndarray,
+              finger_angles: Mapping[str, tuple[float, float, float]] | None = None,
+              thumb_params: tuple[float, float, float] | None = None) -> dict[str, np.ndarray]:
+    """All joints of a right hand seen palm-on, (4, 3) mm in the left camera frame per finger.
+
+    palm_center_cam: (3,) mm, the palm centre (bases laid out by hand_model.base_layout).
+    finger_angles: finger -> (theta1, beta, alpha) rad for index..little; missing = straight.
+    thumb_params: (azimuth, elevation, reach mm) as in thumb_ik.thumb_fk; None = the start
+    pose (straight, reach 3u along thumb_direction).
+    With no angles this is exactly the start pose HandSolver assumes.
+    """
+    angles = finger_angles or {}
+    bases = base_layout(camera_to_hand(np.asarray(palm_center_cam, dtype=float)))
+    out: dict[str, np.ndarray] = {}
+    for f in FINGERS:
+        u = model.phalanx_mm[f]
+        if f == "thumb":
+            params = thumb_params or thumb_params_from_direction(model.thumb_direction, 3.0 * u)
+            j = thumb_fk(bases[f], u, *params)
+        else:
+            t1, be, al = angles.get(f, (0.0, 0.0, 0.0))
+            j = finger_fk(bases[f], u, t1, be, al)
+        out[f] = hand_to_camera(j)
+    return out
+
+
+def synthetic_start_tips(model: HandModel, palm_center_cam: np.ndarray) -> dict[str, np.ndarray]:
+    """Fingertip positions (3,) mm camera frame of the start pose at ``palm_center_cam``."""
+    return {f: j[3].copy() for f, j in pose_hand(model, palm_center_cam).items()}
+
+
+def random_finger_angles(rng: np.random.Generator, coupling=(0.23, 1.73, 1.5)) -> tuple[float, float, float]:
+    """A plausible (theta1, beta, alpha) obeying the coupling: MCP -0.3..1.4, PIP 0..1.5 rad,
+    with the tip inside the solution space (so the IK sees it unclamped)."""
+    while True:
+        t1, be, al = coupled_angles(float(rng.uniform(-0.3, 1.4)), float(rng.uniform(0.0, 1.5)), coupling)
+        tip = finger_fk(np.zeros(3), 1.0, t1, be, al)[3]
+        if in_solution_space(tip[2], tip[1]):
+            return t1, be, al
+
+
+# ----------------------------------------------------------------------------- benchmark
+
+def bench_ik(n: int = 2000, seed: int = 0, model: HandModel | None = None) -> dict[str, float]:
+    """Time the IK of all five fingers per frame over ``n`` random frames, both methods.
+
+    Targets are fingertips of random coupled poses plus 2 mm noise (so they are generic, not
+    exact roots). Returns ms per frame (five solves) and the mean iterations per finger of
+    each method, plus the ms per frame of the full HandSolver.update (frame conversions).
+    """
+    m = model or default_hand_model()
+    rng = np.random.default_rng(seed)
+    bases = base_layout()
+    frames = []
+    for _ in range(max(1, int(n))):
+        fr = {}
+        for f in FINGERS:
+            u = m.phalanx_mm[f]
+            if f == "thumb":
+                az, el = rng.uniform(0.3, 2.0), rng.uniform(-0.2, 1.3)
+                fr[f] = thumb_fk(bases[f], u, az, el, rng.uniform(1.1, 2.95) * u)[3]
+            else:
+                fr[f] = finger_fk(bases[f], u, *random_finger_angles(rng, m.coupling))[3]
+            fr[f] = fr[f] + rng.normal(0.0, 2.0, 3)
+        frames.append(fr)
+    out: dict[str, float] = {"frames": float(len(frames))}
+    for method in ("root", "thesis"):
+        iters = 0
+        t0 = time.perf_counter()
+        for fr in frames:
+            for f in FINGERS:
+                if f == "thumb":
+                    solve_thumb(fr[f], bases[f], m.phalanx_mm[f])
+                else:
+                    iters += solve_finger(fr[f], bases[f], m.phalanx_mm[f], m.coupling, m.dift,
+                                          m.max_iterations, method=method).iterations
+        dt = time.perf_counter() - t0
+        out[f"{method}_ms_per_frame"] = 1000.0 * dt / len(frames)
+        out[f"{method}_mean_iterations"] = iters / (4.0 * len(frames))
+    solver = HandSolver(m)
+    solver.bases = bases
+    cam_frames = [{f: hand_to_camera(p) for f, p in fr.items()} for fr in frames]
+    t0 = time.perf_counter()
+    for fr in cam_frames:
+        solver.update(fr)
+    out["update_ms_per_frame"] = 1000.0 * (time.perf_counter() - t0) / len(frames)
+    return out

@@ -1,0 +1,212 @@
+"""Four-finger coupled-angle IK: exact tip, phalanx lengths, coupling, clamping, thesis Table 1."""
+
+import math
+
+import numpy as np
+import pytest
+
+from handrecon.finger_ik import (_pose_rel, clamp_to_solution_space, coupled_angles, finger_fk,
+                                 in_solution_space, solution_space_boundary, solve_finger)
+
+COUPLING = (0.23, 1.73, 1.5)
+U = {"index": 28.0, "middle": 30.0, "ring": 28.0, "little": 22.0}
+
+
+def _q(d):
+    return COUPLING[0] + COUPLING[1] * d + COUPLING[2] * d * d
+
+
+def _random_inside(rng, n):
+    """n in-plane points (a, b) in phalanx units inside the Fig. 3.7 region."""
+    out = []
+    while len(out) < n:
+        a, b = rng.uniform(-2.2, 3.0), rng.uniform(-1.6, 3.0)
+        if in_solution_space(a, b):
+            out.append((a, b))
+    return out
+
+
+def _root_exists(a, b, n=1500):
+    """Independent check: does g = alpha - q beta change sign over the tip-on-target family?"""
+    D = math.hypot(a, b)
+    q = _q(D / 3)
+    g = []
+    for th in np.linspace(-math.pi, 0, n)[1:-1]:
+        al, be = _pose_rel(th, D)
+        if al == al:
+            g.append(al - q * be)
+    g = np.sign(g)
+    return bool(np.any(g[1:] != g[:-1]))
+
+
+@pytest.mark.parametrize("method", ["root", "thesis"])
+@pytest.mark.parametrize("finger", list(U))
+def test_random_reachable_targets_tip_exact_and_lengths(finger, method):
+    u = U[finger]
+    rng = np.random.default_rng(hash(finger) % 1000)
+    base = np.array([rng.uniform(-40, 40), rng.uniform(-30, 60), rng.uniform(380, 420)])
+    worst_tip = worst_len = 0.0
+    iters = []
+    for a, b in _random_inside(rng, 1500):
+        # Off-plane x is ignored: the target is first moved into the finger's plane.
+        T = base + np.array([rng.uniform(-15, 15), b * u, a * u])
+        s = solve_finger(T, base, u, COUPLING, 0.5, 24, method=method)
+        assert not s.clamped
+        j = finger_fk(base, u, s.theta1, s.beta, s.alpha)
+        want = np.array([base[0], T[1], T[2]])
+        worst_tip = max(worst_tip, np.abs(j[3] - want).max() / u)
+        worst_len = max(worst_len, np.abs(np.linalg.norm(np.diff(j, axis=0), axis=1) - u).max() / u)
+        assert np.allclose(s.joints[:, 0], base[0])          # no sideways motion
+        assert np.allclose(s.joints, j, atol=1e-9 * u)        # joints are the FK of the angles
+        assert 1 <= s.iterations <= 24 + 12 + 24 * (method == "thesis")
+        iters.append(s.iterations)
+        if method == "root" and math.hypot(a, b) > 1.0:
+            # 1 < |T| < 3u always has a root: the coupling must be met.
+            assert s.converged and s.residual <= 0.5 and s.beta > 0 and s.alpha > 0
+    assert worst_tip < 1e-6 and worst_len < 1e-6
+    assert np.mean(iters) >= 1.0
+
+
+def test_coupling_met_whenever_a_root_exists_close_targets():
+    """Targets nearer than one phalanx: converge exactly when an independent scan finds a root."""
+    rng = np.random.default_rng(11)
+    pts = [(a, b) for a, b in _random_inside(rng, 3000) if math.hypot(a, b) <= 1.0][:150]
+    n_root = 0
+    for a, b in pts:
+        s = solve_finger(np.array([0.0, b, a]), np.zeros(3), 1.0, COUPLING, 0.5, 24)
+        if _root_exists(a, b):
+            n_root += 1
+            assert s.converged and s.residual <= 0.5, (a, b, s.flag)
+        else:
+            assert s.flag  # closest pose kept, and said so
+        assert np.linalg.norm(s.joints[3] - [0, b, a]) < 1e-9
+    assert n_root > 50
+
+
+def test_exact_coupled_pose_is_recovered_with_tight_tolerance():
+    rng = np.random.default_rng(5)
+    u = 25.0
+    base = np.array([10.0, -5.0, 300.0])
+    n = 0
+    for _ in range(300):
+        t1, be, al = coupled_angles(rng.uniform(0.0, 1.2), rng.uniform(0.1, 1.2), COUPLING)
+        tip = finger_fk(base, u, t1, be, al)[3]
+        if np.linalg.norm(tip - base) < 1.05 * u:
+            continue
+        s = solve_finger(tip, base, u, COUPLING, 1e-10, 60)
+        assert s.converged and s.residual < 1e-9
+        assert abs(s.alpha / s.beta - _q(np.linalg.norm(tip - base) / (3 * u))) < 1e-9
+        # One root for these poses: the original joints come back.
+        assert np.abs(s.joints - finger_fk(base, u, t1, be, al)).max() < 1e-6 * u
+        n += 1
+    assert n > 200
+
+
+def test_straight_start_pose():
+    base = np.array([0.0, 10.0, 0.0])
+    s = solve_finger(base + [0, 90.0, 0], base, 30.0)
+    assert np.allclose(s.joints, base + np.outer([0, 1, 2, 3], [0, 30.0, 0]))
+    assert s.converged and not s.clamped and s.residual == 0.0
+
+
+def _on_boundary(a, b):
+    """Distance of (a, b) from the nearest of the Fig. 3.7 boundary pieces (thesis units)."""
+    r = [abs(math.hypot(a, b) - 3.0) if a >= -1e-9 and b >= -1e-9 else 9,
+         abs((a / 3) ** 2 + (b / 1.5) ** 2 - 1) if a >= -1e-9 and b <= 1e-9 else 9,
+         abs(math.hypot(a, b - 1) - 2) if a <= 1e-9 and b >= 1 - 1e-9 else 9,
+         abs(b + 2 * a + 3) / math.sqrt(5) if -2 - 1e-9 <= a <= -1.5 + 1e-9 else 9,
+         abs(math.hypot(a, b) - 1.5) if a <= 1e-9 and b <= 1e-9 else 9]
+    return min(r)
+
+
+def test_targets_outside_are_moved_to_the_nearest_boundary_point_and_flagged():
+    rng = np.random.default_rng(2)
+    dense = solution_space_boundary(3000)
+    # Densify the straight segment too.
+    seg = np.linspace([-1.5, 0.0], [-2.0, 1.0], 500)
+    dense = np.vstack([dense, seg])
+    u = 28.0
+    base = np.array([5.0, 40.0, 350.0])
+    n = 0
+    while n < 600:
+        a, b = rng.uniform(-5, 5), rng.uniform(-4, 5)
+        if in_solution_space(a, b):
+            continue
+        n += 1
+        s = solve_finger(base + [0, b * u, a * u], base, u)
+        assert s.clamped
+        ca, cb = (s.target[2] - base[2]) / u, (s.target[1] - base[1]) / u
+        assert _on_boundary(ca, cb) < 1e-9
+        nearest = np.min(np.hypot(dense[:, 0] - a, dense[:, 1] - b))
+        assert math.hypot(ca - a, cb - b) <= nearest + 2e-3
+        assert np.linalg.norm(s.joints[3] - s.target) < 1e-9       # tip on the moved target
+        L = np.linalg.norm(np.diff(s.joints, axis=0), axis=1)
+        assert np.abs(L - u).max() < 1e-6 * u
+
+
+def test_beyond_reach_ends_straight_at_full_reach():
+    base = np.zeros(3)
+    s = solve_finger(np.array([0.0, 200.0, 150.0]), base, 20.0)
+    assert s.clamped and s.beta == 0.0 and s.alpha == 0.0
+    assert abs(np.linalg.norm(s.joints[3]) - 60.0) < 1e-9
+    assert np.allclose(s.joints[3] / 60.0, [0, 0.8, 0.6])
+
+
+@pytest.mark.parametrize("method", ["root", "thesis"])
+def test_degenerate_inputs_flag_instead_of_raising(method):
+    base = np.array([1.0, 2.0, 3.0])
+    at_base = solve_finger(base.copy(), base, 20.0, method=method)
+    assert at_base.flag and np.linalg.norm(at_base.joints[3] - base) < 1e-9
+    nan = solve_finger(np.array([np.nan, 1.0, 2.0]), base, 20.0, method=method)
+    assert "finite" in nan.flag and np.isnan(nan.joints[1:]).all() and not nan.converged
+    zero = solve_finger(base + [0, 30, 10], base, 0.0, method=method)
+    assert "phalanx" in zero.flag
+    neg = solve_finger(base + [0, 40, 20], base, 20.0, coupling=(-1.0, 0.0, 0.0), method=method)
+    assert "coupling" in neg.flag and not neg.converged
+    assert np.linalg.norm(neg.joints[3] - (base + [0, 40, 20])) < 1e-9  # still a valid pose
+    junk = solve_finger(["a", 1, 2], base, 20.0, method=method)
+    assert junk.flag
+
+
+def test_no_root_keeps_closest_pose_within_max_iterations():
+    # Target nearer than a phalanx where the coupling cannot be met: flagged, tip still on T.
+    a, b = 0.05, 0.3
+    assert not _root_exists(a, b)
+    s = solve_finger(np.array([0.0, b, a]), np.zeros(3), 1.0)
+    assert not s.converged and "coupling" in s.flag
+    assert np.linalg.norm(s.joints[3] - [0, b, a]) < 1e-12
+
+
+# Thesis Table 1 (4.1.4.1): rows 1-6 as printed (difference, alpha, beta); the theta1
+# column there is the value *after* the update, so the pose of row k uses row k-1's theta1.
+TABLE1 = [(1.348579, 0.757710, 0.234905), (1.877152, 0.137273, 0.822010),
+          (0.770254, 0.561584, 0.474559), (4.711385, 0.828657, 0.126401),
+          (1.579100, 0.309925, 0.702461), (0.223174, 0.645983, 0.379985)]
+
+
+def test_thesis_method_reproduces_table1():
+    T = np.array([0.0, 190.0, 197.0])  # (z, y) = (197, 190), u = 100
+    trace = []
+    s = solve_finger(T, np.zeros(3), 100.0, COUPLING, 0.2, 24, method="thesis", d_from="p1",
+                     trace=trace)
+    for (diff, al, be), (_, tal, tbe, tdiff) in zip(TABLE1, trace):
+        assert abs(tal - al) < 2e-5 and abs(tbe - be) < 2e-5 and abs(tdiff - diff) < 2e-4
+    # Its last row (DifT 0.2 reached) and printed P1.
+    assert abs(trace[-1][3] - 0.142914) < 1e-4 and abs(s.theta1 - 0.343594) < 1e-5
+    assert np.allclose(s.joints[1, [2, 1]], (33.687365, 94.154986), atol=1e-2)
+    for dift, loops, p1 in ((0.5, 6, (33.251572, 94.309771)), (0.8, 3, (29.676812, 95.494957))):
+        s = solve_finger(T, np.zeros(3), 100.0, COUPLING, dift, 24, method="thesis", d_from="p1")
+        assert s.iterations == loops and s.converged
+        assert np.allclose(s.joints[1, [2, 1]], p1, atol=1e-2)
+
+
+def test_tighter_dift_costs_more_thesis_iterations():
+    T = np.array([0.0, 190.0, 197.0])
+    its = [solve_finger(T, np.zeros(3), 100.0, COUPLING, d, 24, method="thesis", d_from="p1").iterations
+           for d in (0.8, 0.5, 0.2)]
+    assert its[0] < its[1] < its[2]
+
+
+def test_clamp_is_identity_inside():
+    for a, b in [(0.5, 2.0), (2.0, -0.5), (-1.0, 2.0), (-1.6, 0.5), (-0.5, -0.5)]:
+        assert clamp_to_solution_space(a, b) == (a, b, False)

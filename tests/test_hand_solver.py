@@ -1,0 +1,127 @@
+"""Whole-hand solver: start-pose initialisation, late markers, per-frame solving, pose_hand."""
+
+import numpy as np
+import pytest
+
+from handrecon import FINGERS
+from handrecon.hand_model import (base_layout, camera_to_hand, default_hand_model,
+                                  hand_model_from_mapping)
+from handrecon.hand_solver import (HandSolver, bench_ik, pose_hand, random_finger_angles,
+                                   synthetic_start_tips)
+
+PALM = np.array([-20.0, 30.0, 420.0])  # mm, camera frame
+
+
+@pytest.fixture
+def model():
+    return default_hand_model()
+
+
+def _noisy(tips, rng, sigma):
+    return {f: p + rng.normal(0, sigma, 3) for f, p in tips.items()}
+
+
+def test_start_pose_is_exact_and_right_handed(model):
+    j = pose_hand(model, PALM)
+    for f in ("index", "middle", "ring", "little"):
+        u = model.phalanx_mm[f]
+        # straight up in the image: -Y of the camera
+        assert np.allclose(j[f] - j[f][0], np.outer([0, 1, 2, 3], [0, -u, 0]))
+    td_cam = np.array(model.thumb_direction) * [1, -1, -1]
+    assert np.allclose(j["thumb"] - j["thumb"][0], np.outer([0, 1, 2, 3], model.phalanx_mm["thumb"] * td_cam))
+    assert j["index"][0, 0] > j["middle"][0, 0] > j["ring"][0, 0] > j["little"][0, 0]  # image right..left
+    assert j["thumb"][0, 0] > j["middle"][0, 0] and j["thumb"][0, 1] > j["index"][0, 1]  # index side, lower
+
+
+def test_bases_recovered_exactly_from_start_tips(model):
+    solver = HandSolver(model)
+    tips = synthetic_start_tips(model, PALM)
+    for k in range(model.start_frames - 1):
+        pose = solver.update(tips)
+        assert not pose.initialised and pose.status.startswith(f"collecting start pose {k + 1}/")
+        assert all(v is None for v in pose.joints.values())
+    pose = solver.update(tips)
+    assert pose.initialised and pose.status == "ready"
+    want = base_layout(camera_to_hand(PALM))
+    for f in FINGERS:
+        assert np.abs(solver.bases[f] - want[f]).max() < 1e-9
+        # Start pose comes back exactly.
+        assert np.abs(pose.joints[f] - pose_hand(model, PALM)[f]).max() < 1e-9
+
+
+def test_noisy_start_frames_average_out(model):
+    rng = np.random.default_rng(0)
+    m = hand_model_from_mapping({**_as_mapping(model), "start_frames": 200})
+    solver = HandSolver(m)
+    tips = synthetic_start_tips(m, PALM)
+    for _ in range(200):
+        solver.update(_noisy(tips, rng, 1.0))
+    want = base_layout(camera_to_hand(PALM))
+    assert max(np.abs(solver.bases[f] - want[f]).max() for f in FINGERS) < 0.3
+
+
+def _as_mapping(m):
+    return {"phalanx_mm": dict(m.phalanx_mm), "coupling": list(m.coupling), "dift": m.dift,
+            "max_iterations": m.max_iterations, "start_frames": m.start_frames,
+            "thumb_direction": list(m.thumb_direction)}
+
+
+def test_late_markers_initialise_when_they_appear(model):
+    solver = HandSolver(model)
+    tips = synthetic_start_tips(model, PALM)
+    partial = dict(tips, little=None)
+    for _ in range(7):
+        pose = solver.update(partial)
+        assert not pose.initialised and "0/" in pose.status and "little" in pose.status
+    nan = dict(tips, ring=np.array([np.nan, 0, 0]))
+    assert not solver.update(nan).initialised and "0/" in solver.update(nan).status
+    for k in range(model.start_frames):
+        pose = solver.update(tips)
+    assert pose.initialised and k == model.start_frames - 1
+
+
+def test_moving_hand_is_solved_in_camera_frame(model):
+    tight = hand_model_from_mapping({**_as_mapping(model), "dift": 1e-9, "max_iterations": 60})
+    solver = HandSolver(tight)
+    for _ in range(tight.start_frames):
+        solver.update(synthetic_start_tips(tight, PALM))
+    rng = np.random.default_rng(8)
+    checked = 0
+    for _ in range(100):
+        angles = {f: random_finger_angles(rng, tight.coupling) for f in FINGERS[1:]}
+        thumb = (rng.uniform(0.5, 1.8), rng.uniform(0.0, 1.2), rng.uniform(1.2, 2.9) * tight.phalanx_mm["thumb"])
+        truth = pose_hand(tight, PALM, angles, thumb)
+        pose = solver.update({f: j[3] for f, j in truth.items()})
+        for f in FINGERS:
+            assert np.abs(pose.joints[f][3] - truth[f][3]).max() < 1e-9  # tip on the marker
+            L = np.linalg.norm(np.diff(pose.joints[f], axis=0), axis=1)
+            assert np.allclose(L, tight.phalanx_mm[f])
+        assert np.abs(pose.joints["thumb"] - truth["thumb"]).max() < 1e-9
+        for f in FINGERS[1:]:
+            if pose.flags[f] == "" and not pose.clamped[f] and \
+                    np.linalg.norm(truth[f][3] - truth[f][0]) > 1.05 * tight.phalanx_mm[f]:
+                # The coupled pose is the unique root: all joints come back.
+                assert np.abs(pose.joints[f] - truth[f]).max() < 1e-5
+                checked += 1
+    assert checked > 200
+
+
+def test_untracked_finger_after_init_has_no_joints(model):
+    solver = HandSolver(model)
+    tips = synthetic_start_tips(model, PALM)
+    for _ in range(model.start_frames):
+        solver.update(tips)
+    pose = solver.update(dict(tips, middle=None, thumb=[np.nan, 1, 2]))
+    assert pose.joints["middle"] is None and pose.flags["middle"] == "not tracked"
+    assert pose.joints["thumb"] is None
+    assert pose.joints["index"] is not None
+    far = dict(tips, index=tips["index"] + [0, -500.0, 0])  # far above the hand
+    pose = solver.update(far)
+    assert pose.clamped["index"] and pose.joints["index"] is not None
+
+
+def test_bench_ik_reports_both_methods():
+    r = bench_ik(30)
+    for k in ("root_ms_per_frame", "thesis_ms_per_frame", "root_mean_iterations", "thesis_mean_iterations"):
+        assert r[k] > 0
+    assert r["root_mean_iterations"] < r["thesis_mean_iterations"]
