@@ -380,12 +380,14 @@ def render_chessboard_view(camera: Camera, board: Chessboard, pose: BoardPose, s
 
 
 def random_board_poses(rig: StereoRig, board: Chessboard, n: int, seed: int = 0,
-                       distance: tuple[float, float] = (380.0, 750.0),
-                       max_tilt_deg: float = 40.0, border_px: float = 12.0) -> list[BoardPose]:
+                       distance: tuple[float, float] = (300.0, 650.0),
+                       max_tilt_deg: float = 50.0, border_px: float = 12.0) -> list[BoardPose]:
     """Draw ``n`` board poses fully visible in both views, varied in distance and tilt.
 
     Rejection sampling: the printed outline (with margin) must project inside both
-    images with ``border_px`` to spare, and the board must face the cameras.
+    images with ``border_px`` to spare, and the board must face the cameras. Near, steeply
+    tilted views are what pin down the principal point: with 14 pairs at 380-750 mm and
+    40 degrees it came out 2 px off on one rig, at 300-650 mm and 50 degrees within 0.8 px.
     """
     rng = np.random.default_rng(seed)
     w, h = rig.size
