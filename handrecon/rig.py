@@ -278,12 +278,15 @@ def render_view(camera: Camera, shader: Shader, ss: int = 3,
     return out
 
 
+_VIGNETTE_CACHE: dict[tuple[int, int, float], np.ndarray] = {}
+
+
 @dataclass
 class SensorModel:
     """What a cheap webcam does to the light: gain, vignetting, optical blur, noise.
 
     gain: global brightness factor (lighting drift is a per-frame gain);
-    vignetting: fractional fall-off at the image corner (cos^4-like, radial);
+    vignetting: fractional fall-off at the image corner (radial, quadratic);
     blur_sigma: optical blur in pixels; noise_sigma: additive Gaussian noise in 8-bit units.
     """
 
@@ -292,20 +295,30 @@ class SensorModel:
     blur_sigma: float = 0.6
     noise_sigma: float = 2.0
 
-    def apply(self, img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """(H, W, 3) float [0, 1] -> (H, W, 3) uint8 BGR."""
-        h, w = img.shape[:2]
-        out = img
-        if self.blur_sigma > 0:
-            out = cv2.GaussianBlur(out, (0, 0), self.blur_sigma)
-        if self.vignetting > 0:
+    def _vignette(self, h: int, w: int) -> np.ndarray:
+        key = (h, w, self.vignetting)
+        if key not in _VIGNETTE_CACHE:
             yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
             r2 = ((xx - w / 2) ** 2 + (yy - h / 2) ** 2) / ((w / 2) ** 2 + (h / 2) ** 2)
-            out = out * (1 - self.vignetting * r2)[:, :, None]
-        out = out * (255.0 * self.gain)
+            _VIGNETTE_CACHE[key] = ((1 - self.vignetting * r2) * 255.0)[:, :, None].astype(np.float32)
+        return _VIGNETTE_CACHE[key]
+
+    def apply(self, img: np.ndarray, rng: np.random.Generator,
+              jpeg_quality: int | None = None) -> np.ndarray:
+        """(H, W, 3) float [0, 1] -> (H, W, 3) uint8 BGR; ``jpeg_quality`` adds an MJPG-like
+        JPEG round trip."""
+        h, w = img.shape[:2]
+        out = img.astype(np.float32, copy=False)
+        if self.blur_sigma > 0:
+            out = cv2.GaussianBlur(out, (0, 0), self.blur_sigma)
+        out = out * (self._vignette(h, w) * np.float32(self.gain))
         if self.noise_sigma > 0:
-            out = out + rng.normal(0, self.noise_sigma, out.shape).astype(np.float32)
-        return np.clip(out + 0.5, 0, 255).astype(np.uint8)
+            out += rng.standard_normal(out.shape, dtype=np.float32) * np.float32(self.noise_sigma)
+        u8 = np.clip(out + 0.5, 0, 255).astype(np.uint8)
+        if jpeg_quality:
+            ok, buf = cv2.imencode(".jpg", u8, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
+            u8 = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+        return u8
 
 
 # --------------------------------------------------------------------------- chessboards
