@@ -558,8 +558,10 @@ class ImageSequenceSource(FrameSource):
     def _decode(path: str) -> np.ndarray | None:
         try:
             # fromfile + imdecode: imread cannot open non-ASCII paths on some platforms.
+            # Raw sensor orientation, like video and device frames: EXIF rotation would
+            # silently give the calibration a different image size than the cameras.
             data = np.fromfile(path, dtype=np.uint8)
-            img = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
+            img = cv2.imdecode(data, cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION) if data.size else None
         except (OSError, ValueError, cv2.error):
             return None
         return to_bgr(img) if img is not None else None
