@@ -17,3 +17,24 @@ def fake_capture_factory(monkeypatch):
     monkeypatch.setattr(sources, "check_device", factory.check_device)
     monkeypatch.setattr(sources, "default_capture_factory", factory)
     return factory
+
+
+@pytest.fixture(scope="session")
+def take_session(tmp_path_factory):
+    """A rendered take (start pose, flexing, an occlusion, light drift) set up the way a
+    user would: calibrated from its boards, colours tuned automatically. Shared by the
+    loop tests; about 20 s to make."""
+    from handrecon.cli import main
+    from handrecon.synth_scene import BackgroundSpec
+    from handrecon.synth_session import SessionSpec, write_session
+
+    folder = tmp_path_factory.mktemp("take")
+    spec = SessionSpec(n_frames=75, seed=4, board_pairs=16, occlusion=("middle", 45, 8),
+                       background=BackgroundSpec(seed=4))
+    write_session(folder, spec)
+    assert main(["calibrate", "--left", str(folder / "boards" / "left_*.png"), "--right",
+                 str(folder / "boards" / "right_*.png"), "--board", "9x6", "--square", "25",
+                 "--out", str(folder / "stereo.yaml")]) == 0
+    assert main(["tune-colors", "--left", str(folder / "left.avi"), "--auto",
+                 "--out", str(folder / "colors.yaml")]) == 0
+    return folder

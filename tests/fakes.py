@@ -49,6 +49,7 @@ class FakeDevice:
     undecodable: set[int] = field(default_factory=set)  # grab numbers whose retrieve fails
     refuse_open: bool = False
     on_grab: Callable[[int], None] | None = None  # called with the grab number
+    frames: list[np.ndarray] | None = None  # served in turn instead of counter images
 
 
 class FakeCapture:
@@ -95,6 +96,8 @@ class FakeCapture:
         self._grabbed = False
         if (self.grabs - 1) in self.device.undecodable:
             return False, None
+        if self.device.frames:
+            return True, self.device.frames[(self.grabs - 1) % len(self.device.frames)].copy()
         return True, counter_image(self.grabs - 1, self._size())
 
     def read(self) -> tuple[bool, np.ndarray | None]:

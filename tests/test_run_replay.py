@@ -15,24 +15,6 @@ import pytest
 from handrecon.cli import main
 from handrecon.evaluate import score
 from handrecon.points_file import read_points, validate_record
-from handrecon.synth_scene import BackgroundSpec
-from handrecon.synth_session import SessionSpec, write_session
-
-
-@pytest.fixture(scope="module")
-def session(tmp_path_factory):
-    """A rendered take (start pose, flexing, an occlusion, light drift) set up like a user
-    would: calibrate from its boards, tune colours automatically."""
-    folder = tmp_path_factory.mktemp("take")
-    spec = SessionSpec(n_frames=75, seed=4, board_pairs=16, occlusion=("middle", 45, 8),
-                       background=BackgroundSpec(seed=4))
-    write_session(folder, spec)
-    assert main(["calibrate", "--left", str(folder / "boards" / "left_*.png"), "--right",
-                 str(folder / "boards" / "right_*.png"), "--board", "9x6", "--square", "25",
-                 "--out", str(folder / "stereo.yaml")]) == 0
-    assert main(["tune-colors", "--left", str(folder / "left.avi"), "--auto",
-                 "--out", str(folder / "colors.yaml")]) == 0
-    return folder
 
 
 def run_args(folder: Path, *flags: str, **over) -> list[str]:
@@ -45,6 +27,11 @@ def run_args(folder: Path, *flags: str, **over) -> list[str]:
     for k, v in args.items():
         out += [k, str(v)]
     return out
+
+
+@pytest.fixture(scope="module")
+def session(take_session):
+    return take_session
 
 
 @pytest.fixture(scope="module")
