@@ -1,0 +1,108 @@
+"""Stereo pairing of marker observations: rectify centroids, check the epipolar rows.
+
+Markers are segmented in the raw (distorted, unrectified) images; only their centroids
+are mapped into the rectified images, with ``cv2.undistortPoints(..., R=R1, P=P1)``
+iterated to convergence (OpenCV's default of 5 iterations leaves ~0.1 px errors at the
+image corners of a k1 = -0.2 lens). In the rectified images the same point lies on the
+same row in both views, so a left/right pair whose rows differ by more than a tolerance
+is not the same marker (or one view locked onto something else): it is flagged and not
+triangulated.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+_CRIT = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 1e-10)
+
+
+@dataclass
+class Rectifier:
+    """Per-view rectification of points. K*: (3, 3), D*: distortion, R*: (3, 3), P*: (3, 4)."""
+
+    K1: np.ndarray
+    D1: np.ndarray
+    R1: np.ndarray
+    P1: np.ndarray
+    K2: np.ndarray
+    D2: np.ndarray
+    R2: np.ndarray
+    P2: np.ndarray
+
+    @classmethod
+    def from_calibration(cls, calib) -> "Rectifier":
+        """From a ``calib_io.StereoCalibration`` (or anything with those attributes)."""
+        return cls(*(np.asarray(getattr(calib, k), np.float64)
+                     for k in ("K1", "D1", "R1", "P1", "K2", "D2", "R2", "P2")))
+
+    @classmethod
+    def from_rig(cls, rig, alpha: float = 0.0) -> "Rectifier":
+        """Exact rectification of a synthetic ``rig.StereoRig`` (cv2.stereoRectify on its truth)."""
+        R1, R2, P1, P2, *_ = cv2.stereoRectify(rig.left.K, rig.left.dist, rig.right.K, rig.right.dist,
+                                               rig.size, rig.R, rig.T.reshape(3, 1), alpha=alpha)
+        return cls(rig.left.K, rig.left.dist, R1, P1, rig.right.K, rig.right.dist, R2, P2)
+
+    def _rect(self, uv: np.ndarray, K, D, R, P) -> np.ndarray:
+        uv = np.asarray(uv, np.float64).reshape(-1, 1, 2)
+        if len(uv) == 0:
+            return np.zeros((0, 2))
+        return cv2.undistortPoints(uv, K, D, R=R, P=P, criteria=_CRIT).reshape(-1, 2)
+
+    def left(self, uv: np.ndarray) -> np.ndarray:
+        """(N, 2) raw left pixels -> (N, 2) rectified left pixels."""
+        return self._rect(uv, self.K1, self.D1, self.R1, self.P1)
+
+    def right(self, uv: np.ndarray) -> np.ndarray:
+        """(N, 2) raw right pixels -> (N, 2) rectified right pixels."""
+        return self._rect(uv, self.K2, self.D2, self.R2, self.P2)
+
+    def max_disparity_sign(self) -> float:
+        """+1 when left x - right x is positive for points in front (horizontal rigs: yes)."""
+        return 1.0 if self.P2[0, 3] <= 0 else -1.0
+
+
+@dataclass
+class StereoPair:
+    """One marker's pairing result. uv_*: rectified pixels or None; row_error: |v_l - v_r| px."""
+
+    uv_left: tuple[float, float] | None
+    uv_right: tuple[float, float] | None
+    row_error: float | None
+    epipolar_ok: bool
+
+
+def pair(uv_left_raw, uv_right_raw, rect: Rectifier, row_tol: float = 2.5) -> StereoPair:
+    """Rectify one marker's raw centroids (either may be None) and check the epipolar rows.
+
+    A pair passes when both exist, |v_left - v_right| <= row_tol pixels and the disparity
+    has the sign of a point in front of the rig.
+    """
+    l = None if uv_left_raw is None else rect.left(np.asarray(uv_left_raw))[0]
+    r = None if uv_right_raw is None else rect.right(np.asarray(uv_right_raw))[0]
+    if l is None or r is None:
+        return StereoPair(None if l is None else (float(l[0]), float(l[1])),
+                          None if r is None else (float(r[0]), float(r[1])), None, False)
+    err = float(abs(l[1] - r[1]))
+    disp = (l[0] - r[0]) * rect.max_disparity_sign()
+    return StereoPair((float(l[0]), float(l[1])), (float(r[0]), float(r[1])), err,
+                      bool(err <= row_tol and disp > 0))
+
+
+def rectify_pairs(uv_left_raw: np.ndarray, uv_right_raw: np.ndarray, rect: Rectifier,
+                  row_tol: float = 2.5) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Vectorised :func:`pair`: (N, 2) raw left/right (NaN rows allowed) -> rectified left,
+    rectified right (N, 2) and ok (N,) bool."""
+    l = np.asarray(uv_left_raw, np.float64).reshape(-1, 2)
+    r = np.asarray(uv_right_raw, np.float64).reshape(-1, 2)
+    fin = np.isfinite(l).all(1) & np.isfinite(r).all(1)
+    lr = np.full_like(l, np.nan)
+    rr = np.full_like(r, np.nan)
+    if fin.any():
+        lr[fin] = rect.left(l[fin])
+        rr[fin] = rect.right(r[fin])
+    with np.errstate(invalid="ignore"):
+        ok = fin & (np.abs(lr[:, 1] - rr[:, 1]) <= row_tol) & ((lr[:, 0] - rr[:, 0]) * rect.max_disparity_sign() > 0)
+    return lr, rr, ok

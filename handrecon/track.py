@@ -1,0 +1,892 @@
+"""Marker tracking: CAMSHIFT per marker inside the thesis's inner/outer rectangles.
+
+Per view, every frame:
+
+1. The *inner rectangle* spans the (predicted) centres of all markers with a position;
+   the *outer rectangle* is the inner one grown by 0-50 % (more when markers move fast)
+   plus a margin of a few marker radii. It bounds all work (thesis 3.1.2.2, 4.1.3).
+2. Each marker gets a small search window around its constant-velocity prediction,
+   inside the outer rectangle. Only those windows are converted to HSV and gated by the
+   colour model (hue bins, saturation range, value floor); the windows of all markers are
+   stacked as bit planes of one small image so the forward neighbour search runs once.
+3. ``cv2.CamShift`` on the marker's cleaned mask from the predicted window; the reported
+   point is the sub-pixel centroid (binary moments) of the marker's pixels in CAMSHIFT's
+   final window.
+4. States: ``tracked`` (found this frame); ``predicted`` (not found: carried forward by a
+   constant-velocity prediction, the search window growing each frame); ``lost`` after
+   ``lost_after`` missed frames (no value; a whole-image search every frame until found).
+
+Whole-image searches (the first frame, re-acquisition) look at connected blobs of each
+marker's cleaned mask and keep compact ones; which blob is the marker is decided with
+what is known: the marker's last position and the other markers (the hand is one compact
+group), the colour model's ``seed_uv``, the hand's start-pose layout, and in stereo
+(:class:`StereoMarkerTracker`) the epipolar agreement of the two views and a disparity
+consistent with the rest of the hand (background clutter is much further away).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from .colors import ColorModel
+from .segment import channel_luts, forward_neighbour_filter, gate_bits, ring_fraction, skin_mask
+
+STATES = ("tracked", "predicted", "lost")
+_KERNELS = {k: cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)) for k in (3, 5, 7)}
+
+
+@dataclass
+class TrackerConfig:
+    """Tuning of the tracker (pixels unless noted).
+
+    min_extent: forward neighbour search minimum run extent. lost_after: missed frames
+    before ``lost``. min_pixels / min_area_fraction: fewest pixels (absolute, and as a
+    fraction of the marker's running area) that count as found. search_scale: search
+    window half-size in marker radii. outer_max: the outer rectangle's largest growth (0.5
+    = 50 %). velocity_alpha: weight of the newest motion in the velocity estimate.
+    """
+
+    min_extent: int = 2
+    lost_after: int = 12
+    min_pixels: int = 4
+    min_area_fraction: float = 0.1
+    search_scale: float = 1.7
+    outer_max: float = 0.5
+    velocity_alpha: float = 0.7
+    max_candidates: int = 3
+    open_spurs: bool = True  # cut thin same-coloured stripes off a marker blob
+    camshift_criteria: tuple = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 10, 0.2)
+
+
+@dataclass
+class MarkerObservation:
+    """One marker in one view this frame. uv: raw-image pixel (x, y) or None;
+    state: tracked / predicted / lost; window: (x, y, w, h) searched or CAMSHIFT's result."""
+
+    uv: tuple[float, float] | None
+    state: str
+    window: tuple[int, int, int, int]
+    area: float = 0.0
+
+
+@dataclass
+class Candidate:
+    """A compact blob of a marker's colour: centroid (x, y) px, area px, bbox (x, y, w, h)."""
+
+    uv: np.ndarray
+    area: float
+    bbox: tuple[int, int, int, int]
+    skin: float = 0.0  # fraction of skin pixels around it (markers sit on fingertips)
+
+    @property
+    def radius(self) -> float:
+        return math.sqrt(self.area / math.pi)
+
+
+@dataclass
+class _Track:
+    name: str
+    bit: int
+    state: str = "lost"
+    uv: np.ndarray | None = None
+    vel: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    area: float = 0.0
+    missing: int = 0
+    window: tuple[int, int, int, int] = (0, 0, 0, 0)
+    last_seen: np.ndarray | None = None  # last tracked position, kept while lost
+    seen_frame: int = -10**9  # tracker frame count when last tracked
+
+    @property
+    def radius(self) -> float:
+        return max(2.0, math.sqrt(max(self.area, 1.0) / math.pi))
+
+
+def _clip_box(x0, y0, x1, y1, W, H):
+    return max(0, int(x0)), max(0, int(y0)), min(W, int(math.ceil(x1))), min(H, int(math.ceil(y1)))
+
+
+class MultiMarkerTracker:
+    """All markers in one view. ``update(bgr)`` -> {name: MarkerObservation}."""
+
+    def __init__(self, model: ColorModel, config: TrackerConfig | None = None):
+        self.model = model
+        self.cfg = config or TrackerConfig()
+        self.names = model.names()
+        self._size = (0, 0)
+        if len(self.names) > 8:
+            raise ValueError("at most 8 markers")
+        self.lut = channel_luts([model[n] for n in self.names])
+        self.tracks = {n: _Track(n, k) for k, n in enumerate(self.names)}
+        self.inner: tuple[int, int, int, int] | None = None
+        self.outer: tuple[int, int, int, int] | None = None
+        self.full_searches = 0
+        self.frame = 0
+        self._wlut: dict = {}
+
+    # ------------------------------------------------------------------ per frame
+
+    def update(self, bgr: np.ndarray) -> dict[str, MarkerObservation]:
+        """Track every marker in a (H, W, 3) uint8 BGR raw frame."""
+        self.local_step(bgr)
+        lost = self.needing_search()
+        if lost:
+            cands = self.candidates(bgr, lost)
+            self.commit(choose_mono(self, cands))
+        return self.observations()
+
+    def observations(self) -> dict[str, MarkerObservation]:
+        out = {}
+        for n, t in self.tracks.items():
+            uv = None if t.uv is None or t.state == "lost" else (float(t.uv[0]), float(t.uv[1]))
+            out[n] = MarkerObservation(uv, t.state, t.window, t.area)
+        return out
+
+    def _rectangles(self, W: int, H: int) -> None:
+        """Inner rectangle over the predicted centres, outer grown 0-50 % with speed."""
+        act = [t for t in self.tracks.values() if t.state != "lost"]
+        if not act:
+            self.inner = self.outer = None
+            return
+        P = np.array([t.uv + t.vel for t in act])
+        x0, y0 = P.min(0)
+        x1, y1 = P.max(0)
+        speed = max(float(np.hypot(*t.vel)) for t in act)
+        rmax = max(t.radius for t in act)
+        size = max(x1 - x0, y1 - y0, 4 * rmax)
+        grow = min(self.cfg.outer_max, 2.0 * speed / size)
+        gx, gy = 0.5 * grow * (x1 - x0), 0.5 * grow * (y1 - y0)
+        m = self.cfg.search_scale * rmax + speed + 2 + max(t.missing for t in act) * rmax
+        self.inner = (int(x0), int(y0), int(x1 - x0) + 1, int(y1 - y0) + 1)
+        ox0, oy0, ox1, oy1 = _clip_box(x0 - gx - m, y0 - gy - m, x1 + gx + m + 1, y1 + gy + m + 1, W, H)
+        self.outer = (ox0, oy0, ox1 - ox0, oy1 - oy0)
+
+    def local_step(self, bgr: np.ndarray) -> None:
+        """Track the markers that have a position, inside their windows."""
+        ctx = self.prepare(bgr)
+        if ctx is not None:
+            canvas = ctx[1]
+            self.finish(ctx, forward_neighbour_filter(canvas, self.cfg.min_extent) if canvas is not None else None)
+
+    def prepare(self, bgr: np.ndarray):
+        """Windows, HSV and colour gates of the active markers, stacked as bit planes of one
+        (h, w) uint8 canvas; returns (context, canvas) or None when no marker is active."""
+        H, W = bgr.shape[:2]
+        self._size = (H, W)
+        self.frame += 1
+        self._rectangles(W, H)
+        act = [t for t in self.tracks.values() if t.state != "lost"]
+        if not act:
+            return None
+        ox0, oy0, ow, oh = self.outer
+        ox1, oy1 = ox0 + ow, oy0 + oh
+        boxes, hsvs = [], []
+        mh = mw = 0
+        gates = []
+        for t in act:
+            px, py = float(t.uv[0] + t.vel[0]), float(t.uv[1] + t.vel[1])
+            half = ((self.cfg.search_scale + min(t.missing, 4)) * t.radius
+                    + 0.25 * math.hypot(t.vel[0], t.vel[1]) + 3)
+            x0, y0 = max(int(px - half), 0, ox0), max(int(py - half), 0, oy0)
+            x1, y1 = min(int(px + half) + 2, W, ox1), min(int(py + half) + 2, H, oy1)
+            if x1 - x0 < 2 or y1 - y0 < 2:
+                boxes.append(None)
+                hsvs.append(None)
+                gates.append(None)
+                continue
+            hsv = cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2HSV)
+            hsvs.append(hsv)
+            boxes.append((x0, y0, x1, y1))
+            gates.append(gate_bits(hsv, self.lut))
+            mh, mw = max(mh, y1 - y0), max(mw, x1 - x0)
+        canvas = None
+        if mh:
+            canvas = np.zeros((mh, mw), np.uint8)
+            for t, b, g in zip(act, boxes, gates):
+                if b is not None:
+                    v = canvas[:b[3] - b[1], :b[2] - b[0]]
+                    v |= g & np.uint8(1 << t.bit)
+        return (act, canvas, boxes, hsvs), canvas
+
+    def finish(self, ctx, clean: np.ndarray | None) -> None:
+        """CAMSHIFT and centroids on the FNS-cleaned canvas from :meth:`prepare`."""
+        act, _, boxes, hsvs = ctx[0]
+        for t, b, hsv in zip(act, boxes, hsvs):
+            found = None
+            if b is not None:
+                x0, y0, x1, y1 = b
+                mask = cv2.compare(clean[:y1 - y0, :x1 - x0] & np.uint8(1 << t.bit), 0, cv2.CMP_GT)
+                found = self._camshift(t, mask, hsv, x0, y0)
+            self._advance(t, found, b)
+
+    def _camshift(self, t: _Track, mask: np.ndarray, hsv: np.ndarray, x0: int, y0: int):
+        """CAMSHIFT from the predicted window, then the marker's sub-pixel centroid.
+
+        The centroid is taken over the largest connected blob in CAMSHIFT's window (so a
+        look-alike touching the window does not pull it) with each pixel weighted by its
+        saturation, ramping from the model's lower bound to the blob's median: edge
+        pixels, part marker and part background, count in proportion. A binary mask would
+        lose more of the marker's shaded side than of its lit side (mixed with the
+        background, dark pixels desaturate sooner) and bias the centre towards the light.
+        """
+        h, w = mask.shape
+        p = t.uv + t.vel - (x0, y0)
+        r = t.radius * 1.6 + 1
+        wx0, wy0 = max(int(p[0] - r), 0), max(int(p[1] - r), 0)
+        wx1, wy1 = min(int(p[0] + r) + 2, w), min(int(p[1] + r) + 2, h)
+        if wx1 - wx0 < 1 or wy1 - wy0 < 1:
+            wx0, wy0, wx1, wy1 = 0, 0, w, h
+        try:
+            _, win = cv2.CamShift(mask, (wx0, wy0, wx1 - wx0, wy1 - wy0), self.cfg.camshift_criteria)
+        except cv2.error:
+            return None
+        cx, cy, cw, ch = win
+        if cw <= 0 or ch <= 0:
+            return None
+        cx0, cy0 = max(cx - 2, 0), max(cy - 2, 0)
+        cx1, cy1 = min(cx + cw + 2, w), min(cy + ch + 2, h)
+        sub = mask[cy0:cy1, cx0:cx1]
+        kern = _KERNELS[3 if t.radius < 6 else 5 if t.radius < 9 else 7] if (t.area > 0 and self.cfg.open_spurs) else None
+        if kern is not None:
+            # Thin look-alikes (stripes, cables of the marker's colour) touching the marker
+            # are cut by an opening when choosing the blob; the blob's own edge pixels are
+            # restored below (an opening alone would nibble the disc's outline).
+            full = sub
+            sub = cv2.morphologyEx(sub, cv2.MORPH_OPEN, kern)
+        n, lab, stats, cents = cv2.connectedComponentsWithStats(sub, connectivity=8)
+        if n < 2:
+            return None
+        areas = stats[1:, cv2.CC_STAT_AREA]
+        need = max(self.cfg.min_pixels, self.cfg.min_area_fraction * t.area)
+        if n == 2:
+            if areas[0] < need:
+                return None
+            best = 1
+        else:
+            ok = np.nonzero(areas >= need)[0]
+            if len(ok) == 0:
+                return None
+            if len(ok) > 1 and t.area > 0:
+                # Several blobs: the one nearest the prediction among the sizeable ones.
+                big = ok[areas[ok] >= 0.25 * t.area]
+                ok = big if len(big) else ok
+                cxy = cents[1 + ok] - (p - (cx0, cy0))
+                best = 1 + int(ok[np.argmin(np.hypot(cxy[:, 0], cxy[:, 1]))])
+            else:
+                best = 1 + int(ok[np.argmax(areas[ok])])
+        area = float(stats[best, cv2.CC_STAT_AREA])
+        sel8 = cv2.compare(lab, best, cv2.CMP_EQ)
+        if kern is not None:
+            sel8 = cv2.bitwise_and(cv2.dilate(sel8, _KERNELS[3]), full)
+            area = float(cv2.countNonZero(sel8))
+        S = hsv[cy0:cy1, cx0:cx1, 1]
+        ref = cv2.mean(S, sel8)[0]  # the blob's typical saturation
+        wimg = cv2.bitwise_and(cv2.LUT(S, self._weight_lut(t.name, ref)), sel8)
+        bx, by, bw, bh = stats[best, :4]
+        bx, by = bx + cx0, by + cy0  # in crop coordinates
+        H_img, W_img = self._size
+        at_edge = ((bx == 0 and x0 > 0) or (by == 0 and y0 > 0)
+                   or (bx + bw == w and x0 + w < W_img) or (by + bh == h and y0 + h < H_img))
+        merged = t.area > 0 and (area > max(1.8 * t.area, t.area + 25) or (at_edge and area > 1.5 * t.area))
+        if merged:
+            # The marker has run into a look-alike of its own colour (an object behind it):
+            # colour cannot separate them. Mean shift with a marker-sized disc from the
+            # prediction gives a usable estimate; it is reported as predicted, not tracked.
+            wgt = wimg.astype(np.float32)
+            yy, xx = np.mgrid[0:sub.shape[0], 0:sub.shape[1]].astype(np.float32)
+            c = p - (cx0, cy0)
+            for _ in range(3):
+                disc = ((xx - c[0]) ** 2 + (yy - c[1]) ** 2) <= (1.15 * t.radius) ** 2
+                ww = wgt * disc
+                if ww.sum() <= 0:
+                    break
+                c = np.array([(ww * xx).sum() / ww.sum(), (ww * yy).sum() / ww.sum()])
+            return np.array([x0 + cx0 + c[0], y0 + cy0 + c[1]]), area, (x0 + cx, y0 + cy, cw, ch), True
+        mo = cv2.moments(wimg, False)
+        if mo["m00"] <= 0:
+            return None
+        uv = np.array([x0 + cx0 + mo["m10"] / mo["m00"], y0 + cy0 + mo["m01"] / mo["m00"]])
+        return uv, area, (x0 + cx, y0 + cy, cw, ch), False
+
+    def _weight_lut(self, name: str, ref: float) -> np.ndarray:
+        """(256,) uint8 saturation -> weight: 13 at the model's lower bound, 255 from ``ref``
+        (the blob's mean saturation) up; cached while ``ref`` moves less than 4 levels."""
+        key = self._wlut.get(name)
+        if key is not None and abs(key[0] - ref) < 4:
+            return key[1]
+        lo = float(self.model[name].sat_range[0])
+        v = np.arange(256, dtype=np.float32)
+        lut = (np.clip((v - lo) / max(ref - lo, 8.0), 0.05, 1.0) * 255).astype(np.uint8)
+        self._wlut[name] = (ref, lut)
+        return lut
+
+    def _advance(self, t: _Track, found, box) -> None:
+        a = self.cfg.velocity_alpha
+        if found is not None and found[3]:  # merged with a look-alike: estimate, not a fix
+            t.missing += 1
+            t.window = found[2]
+            if t.missing > self.cfg.lost_after:
+                t.state, t.uv, t.vel, t.window = "lost", None, np.zeros(2), (0, 0, 0, 0)
+            else:
+                t.state = "predicted"
+                t.uv = found[0]
+            return
+        if found is not None:
+            uv, area, win, _ = found
+            if t.state == "tracked":
+                t.vel = a * (uv - t.uv) + (1 - a) * t.vel
+            elif t.last_seen is not None and t.missing > 0:
+                t.vel = 0.5 * (uv - t.last_seen) / (t.missing + 1)
+            t.uv = uv
+            t.last_seen = uv.copy()
+            t.seen_frame = self.frame
+            t.area = area if t.area <= 0 else 0.7 * t.area + 0.3 * area
+            t.state, t.missing, t.window = "tracked", 0, win
+            return
+        t.missing += 1
+        if box is not None:
+            t.window = (box[0], box[1], box[2] - box[0], box[3] - box[1])
+        if t.missing > self.cfg.lost_after:
+            t.state, t.uv, t.vel = "lost", None, np.zeros(2)
+            t.window = (0, 0, 0, 0)
+        else:
+            t.state = "predicted"
+            t.uv = t.uv + t.vel
+            t.vel = 0.95 * t.vel  # mild damping: a long gap must not fling it away
+
+    # ------------------------------------------------------------------ acquisition
+
+    def needing_search(self) -> list[str]:
+        """Markers lost, or predicted (missed at least one frame): search beyond the window."""
+        return [n for n, t in self.tracks.items() if t.state == "lost" or t.missing >= 1]
+
+    def search_region(self, bgr: np.ndarray, names: list[str]) -> tuple[int, int, int, int] | None:
+        """None (whole image) if any of ``names`` is lost, else the outer rectangle grown 50 %."""
+        if any(self.tracks[n].state == "lost" for n in names) or self.outer is None:
+            return None
+        H, W = bgr.shape[:2]
+        x, y, w, h = self.outer
+        x0, y0, x1, y1 = _clip_box(x - w / 4, y - h / 4, x + w * 1.25, y + h * 1.25, W, H)
+        return (x0, y0, x1 - x0, y1 - y0)
+
+    def candidates(self, bgr: np.ndarray, names: list[str]) -> dict[str, list[Candidate]]:
+        """Compact blobs of each named marker's cleaned mask (see :meth:`search_region`)."""
+        region = self.search_region(bgr, names)
+        if region is None:
+            self.full_searches += 1
+        return find_candidates(bgr, self.model, names, self.lut, self.cfg, region)
+
+    def commit(self, chosen: dict[str, Candidate | None]) -> None:
+        for n, c in chosen.items():
+            if c is None:
+                continue
+            t = self.tracks[n]
+            if t.last_seen is not None and t.missing > 0:
+                t.vel = np.zeros(2)
+            t.uv = np.asarray(c.uv, float)
+            t.last_seen = t.uv.copy()
+            t.seen_frame = self.frame
+            t.area = float(c.area)
+            t.state, t.missing = "tracked", 0
+            t.window = tuple(int(v) for v in c.bbox)
+
+    def force_lost(self, name: str) -> None:
+        t = self.tracks[name]
+        t.state, t.uv, t.vel, t.missing = "lost", None, np.zeros(2), self.cfg.lost_after + 1
+
+    def known(self) -> dict[str, np.ndarray]:
+        return {n: t.uv for n, t in self.tracks.items() if t.state != "lost"}
+
+
+def find_candidates(bgr: np.ndarray, model: ColorModel, names: list[str], lut: np.ndarray | None = None,
+                    cfg: TrackerConfig | None = None,
+                    region: tuple[int, int, int, int] | None = None) -> dict[str, list[Candidate]]:
+    """Compact blobs per marker name in the whole image or ``region`` (x, y, w, h);
+    largest first, at most 3 * max_candidates, with their skin surround."""
+    cfg = cfg or TrackerConfig()
+    if region is not None:
+        rx, ry, rw, rh = region
+        out = find_candidates(bgr[ry:ry + rh, rx:rx + rw], model, names, lut, cfg)
+        for cs in out.values():
+            for c in cs:
+                c.uv = c.uv + (rx, ry)
+                c.bbox = (c.bbox[0] + rx, c.bbox[1] + ry, c.bbox[2], c.bbox[3])
+        return out
+    all_names = model.names()
+    lut = channel_luts([model[n] for n in all_names]) if lut is None else lut
+    hsv = cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)
+    bits = gate_bits(hsv, lut)
+    skin = skin_mask(hsv)
+    want = 0
+    for n in names:
+        want |= 1 << all_names.index(n)
+    bits &= np.uint8(want)
+    clean = forward_neighbour_filter(bits, cfg.min_extent)
+    out: dict[str, list[Candidate]] = {}
+    k = 5 if bgr.shape[1] >= 480 else 3
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+    for n in names:
+        mask = cv2.compare(clean & np.uint8(1 << all_names.index(n)), 0, cv2.CMP_GT)
+        # Opening cuts thin look-alikes (stripes, cables) that touch a marker and would
+        # make its blob elongated; marker discs are many times wider than the kernel.
+        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, kernel)
+        cs = blobs(mask, 3 * cfg.max_candidates, min_area=max(8, 2 * cfg.min_pixels))
+        for c in cs:
+            c.skin = ring_fraction(skin, c.uv, c.radius)
+        out[n] = cs
+    return out
+
+
+def blobs(mask: np.ndarray, max_n: int = 4, min_area: int = 8) -> list[Candidate]:
+    """Compact connected blobs of a 0/255 mask: fill >= 0.45 of the box, aspect <= 2.2."""
+    n, _, stats, cents = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    cands = []
+    for i in range(1, n):
+        x, y, w, h, a = stats[i]
+        if a < min_area:
+            continue
+        if a < 0.45 * w * h or max(w, h) > 2.2 * min(w, h):
+            continue
+        cands.append(Candidate(np.array(cents[i], float), float(a), (int(x), int(y), int(w), int(h))))
+    cands.sort(key=lambda c: -c.area)
+    return cands[:max_n]
+
+
+# --------------------------------------------------------------------------- choosing
+
+
+FOUR = ("index", "middle", "ring", "little")
+
+
+def layout_cost(points: dict[str, np.ndarray], radii: dict[str, float],
+                seeds: dict[str, np.ndarray] | None = None) -> float:
+    """How unlike one right hand (palm-on, fingers up, SPEC hand model) a labelled set of
+    marker positions is: compactness in marker radii, finger order across the hand
+    (index to little from image right to left, the thumb on the index side), similar
+    blob sizes, and distance to known seeds. Lower is more hand-like."""
+    names = list(points)
+    P = np.array([points[n] for n in names], float)
+    r = float(np.median([radii[n] for n in names]))
+    c = np.median(P, axis=0)
+    cost = float(np.mean(np.linalg.norm(P - c, axis=1))) / (6.0 * r) if len(P) > 1 else 0.0
+    order = [n for n in FOUR if n in points]
+    for a, b in zip(order, order[1:]):
+        cost += 1.5 * max(0.0, points[b][0] - points[a][0] + r) / (2 * r)
+    if "thumb" in points and "index" in points:
+        cost += 0.5 * max(0.0, points["index"][0] - points["thumb"][0]) / (2 * r)
+    areas = np.array([radii[n] for n in names]) ** 2
+    cost += 0.5 * float(np.mean(np.abs(np.log(areas / np.median(areas)))))
+    for n, s in (seeds or {}).items():
+        if n in points:
+            cost += float(np.linalg.norm(points[n] - s)) / (8.0 * r)
+    return cost
+
+
+def unary_cost(c: Candidate, seed: np.ndarray | None, r_ref: float | None = None) -> float:
+    """Plausibility of one blob on its own: skin around it, distance to the seed (in
+    expected marker radii), size against the expected marker size."""
+    r = r_ref or c.radius
+    cost = 2.0 * (1.0 - min(1.0, c.skin / 0.25))
+    if seed is not None:
+        cost += float(np.linalg.norm(c.uv - seed)) / (8.0 * r)
+    if r_ref:
+        cost += abs(math.log(c.area / (math.pi * r_ref * r_ref)))
+    return cost
+
+
+def reference_radius(cands: dict[str, list[Candidate]], seeds: dict[str, np.ndarray]) -> float | None:
+    """Expected marker radius (px): median over markers of the blob nearest the seed
+    (or the most skin-surrounded blob when there is no seed)."""
+    rs = []
+    for n, cs in cands.items():
+        if not cs:
+            continue
+        if n in seeds:
+            c = min(cs, key=lambda c: float(np.linalg.norm(c.uv - seeds[n])))
+        else:
+            c = max(cs, key=lambda c: c.skin)
+        rs.append(c.radius)
+    return float(np.median(rs)) if rs else None
+
+
+def plausible(cs: list[Candidate], r_ref: float | None, factor: float = 4.0) -> list[Candidate]:
+    """Blobs whose area is within ``factor`` of the expected marker area (a marker merged
+    with a big look-alike is not a marker position; better none than a wrong one)."""
+    if not r_ref:
+        return cs
+    a = math.pi * r_ref * r_ref
+    return [c for c in cs if a / factor <= c.area <= a * factor]
+
+
+def _seeds(model: ColorModel) -> dict[str, np.ndarray]:
+    return {n: np.asarray(model[n].seed_uv, float) for n in model.names() if model[n].seed_uv is not None}
+
+
+def choose_mono(tr: MultiMarkerTracker, cands: dict[str, list[Candidate]]) -> dict[str, Candidate | None]:
+    """Pick each lost marker's blob in one view (see module docstring)."""
+    known = tr.known()
+    seeds = _seeds(tr.model)
+    out: dict[str, Candidate | None] = {}
+    if known:
+        radii = [tr.tracks[n].radius for n in known]
+        r = float(np.median(radii))
+        centre = np.mean(list(known.values()), axis=0)
+        spread = max([float(np.linalg.norm(p - centre)) for p in known.values()] + [0.0])
+        reach = max(1.6 * spread, 14 * r)
+        for n, cs in cands.items():
+            best, bc = None, np.inf
+            t = tr.tracks[n]
+            ref = t.last_seen if t.last_seen is not None else centre
+            age = tr.frame - t.seen_frame
+            # Recently seen: it cannot have gone far (a look-alike elsewhere is not it).
+            near = r * (5 + 2.0 * age) if age <= 30 else np.inf
+            if t.last_seen is None and n in seeds:
+                # Never seen yet: where the tuning frame's layout puts it, moved with the
+                # markers already found (the hand in the start pose).
+                shift = [known[m] - seeds[m] for m in known if m in seeds]
+                if shift:
+                    ref = seeds[n] + np.median(np.array(shift), axis=0)
+                    near = 6.0 * r
+            others = [p for m, p in known.items() if m != n and tr.tracks[m].state == "tracked"]
+            for c in plausible(cs, r):
+                d_hand = float(np.linalg.norm(c.uv - centre))
+                if d_hand > reach or float(np.linalg.norm(c.uv - ref)) > near:
+                    continue
+                # A pixel is one marker: a blob on top of another tracked marker (a shaded
+                # edge of a neighbouring hue) is not this one.
+                if any(float(np.linalg.norm(c.uv - p)) < 1.5 * (r + c.radius) for p in others):
+                    continue
+                cost = float(np.linalg.norm(c.uv - ref)) / r + abs(math.log(c.area / (math.pi * r * r)))
+                if cost < bc:
+                    best, bc = c, cost
+            out[n] = best
+        return out
+    seeds = _seeds(tr.model)
+    r_ref = reference_radius(cands, seeds)
+    opts = {n: [(c, None) for c in sorted(plausible(cs, r_ref), key=lambda c: unary_cost(c, seeds.get(n), r_ref))
+                [:tr.cfg.max_candidates]] for n, cs in cands.items()}
+    return choose_layout(opts, seeds)[0]
+
+
+def choose_layout(options: dict[str, list[tuple[Candidate, object]]], seeds: dict[str, np.ndarray],
+                  extra_cost=None, absent_cost: float = 2.5) -> tuple[dict[str, Candidate | None], dict[str, object]]:
+    """Best assignment of at most one candidate per marker by :func:`layout_cost`, the skin
+    around each blob and ``extra_cost(tags, cands)``.
+
+    options: name -> list of (left-view candidate, tag); tags travel with the choice (the
+    stereo tracker passes the right-view partner). Leaving a marker unassigned costs
+    ``absent_cost``: a marker that is hidden, or merged with a look-alike, is better left
+    lost for a frame than locked onto the only blob of its colour across the room.
+    """
+    names = [n for n, o in options.items() if o]
+    best, bcost = None, np.inf
+    for combo in itertools.product(*[list(options[n]) + [(None, None)] for n in names]):
+        present = [(n, c, tag) for n, (c, tag) in zip(names, combo) if c is not None]
+        if not present:
+            continue
+        if any(float(np.linalg.norm(a.uv - b.uv)) < 1.2 * (a.radius + b.radius)
+               for (_, a, _), (_, b, _) in itertools.combinations(present, 2)):
+            continue  # two markers on one spot
+        pts = {n: c.uv for n, c, _ in present}
+        rad = {n: math.sqrt(c.area / math.pi) for n, c, _ in present}
+        cost = layout_cost(pts, rad, seeds) + sum(2.0 * (1.0 - min(1.0, c.skin / 0.25)) for _, c, _ in present)
+        cost += absent_cost * (len(names) - len(present))
+        if extra_cost is not None:
+            cost += extra_cost({n: tag for n, _, tag in present}, {n: c for n, c, _ in present})
+        if cost < bcost:
+            best, bcost = present, cost
+    chosen = {n: None for n in options}
+    tags: dict[str, object] = {}
+    for n, c, tag in best or []:
+        chosen[n] = c
+        tags[n] = tag
+    return chosen, tags
+
+
+# --------------------------------------------------------------------------- stereo
+
+
+@dataclass
+class StereoMarker:
+    """One marker in a frame pair. left/right: the per-view observations (raw pixels);
+    uv_left/uv_right: rectified pixels or None; epipolar_ok: the pair may be triangulated;
+    state: tracked (both views tracked and the rows agree) / predicted / lost."""
+
+    left: MarkerObservation
+    right: MarkerObservation
+    uv_left: tuple[float, float] | None
+    uv_right: tuple[float, float] | None
+    row_error: float | None
+    epipolar_ok: bool
+    state: str
+
+
+class StereoMarkerTracker:
+    """Both views: per-view tracking, joint acquisition, epipolar pairing of the centroids.
+
+    rectifier: a :class:`stereo_match.Rectifier`. Segmentation runs on the raw images;
+    only centroids are rectified. A marker whose views disagree (rows) for
+    ``max_epipolar_fail`` frames in a row is re-acquired in both views.
+    """
+
+    def __init__(self, model: ColorModel, rectifier, config: TrackerConfig | None = None,
+                 row_tol: float = 2.5, max_epipolar_fail: int = 3):
+        self.model = model
+        self.rect = rectifier
+        self.left = MultiMarkerTracker(model, config)
+        self.right = MultiMarkerTracker(model, config)
+        self.row_tol = row_tol
+        self.max_fail = max_epipolar_fail
+        self.fail = {n: 0 for n in model.names()}
+        self.names = model.names()
+
+    def update(self, left: np.ndarray, right: np.ndarray) -> dict[str, StereoMarker]:
+        from .stereo_match import rectify_pairs
+
+        L, R = self.left, self.right
+        cl, cr = L.prepare(left), R.prepare(right)
+        # Both views' windows as bit planes of one 16-bit canvas: one neighbour search.
+        canv = [c[1] if c is not None else None for c in (cl, cr)]
+        if canv[0] is not None and canv[1] is not None:
+            h = max(canv[0].shape[0], canv[1].shape[0])
+            w = max(canv[0].shape[1], canv[1].shape[1])
+            both = np.zeros((h, w), np.uint16)
+            both[:canv[0].shape[0], :canv[0].shape[1]] = canv[0]
+            both[:canv[1].shape[0], :canv[1].shape[1]] |= canv[1].astype(np.uint16) << 8
+            clean = forward_neighbour_filter(both, L.cfg.min_extent)
+            L.finish(cl, (clean & 0xFF).astype(np.uint8))
+            R.finish(cr, (clean >> 8).astype(np.uint8))
+        else:
+            for tr_, c in ((L, cl), (R, cr)):
+                if c is not None:
+                    tr_.finish(c, forward_neighbour_filter(c[1], tr_.cfg.min_extent) if c[1] is not None else None)
+        lost_l = L.needing_search()
+        lost_r = R.needing_search()
+        if lost_l or lost_r:
+            self._acquire(left, right, lost_l, lost_r)
+        ol, orr = L.observations(), R.observations()
+        nan = (np.nan, np.nan)
+        ul = np.array([ol[n].uv if ol[n].uv is not None else nan for n in self.names], float)
+        ur = np.array([orr[n].uv if orr[n].uv is not None else nan for n in self.names], float)
+        lr, rr, ok = rectify_pairs(ul, ur, self.rect, self.row_tol)
+        out = {}
+        for k, n in enumerate(self.names):
+            a, b = ol[n], orr[n]
+            if a.state == "tracked" and b.state == "tracked":
+                self.fail[n] = 0 if ok[k] else self.fail[n] + 1
+            if self.fail[n] >= self.max_fail:
+                L.force_lost(n)
+                R.force_lost(n)
+                self.fail[n] = 0
+            if a.state == "lost" or b.state == "lost":
+                state = "lost"
+            elif a.state == "tracked" and b.state == "tracked" and ok[k]:
+                state = "tracked"
+            else:
+                state = "predicted"
+            has = np.isfinite(lr[k]).all() and np.isfinite(rr[k]).all()
+            out[n] = StereoMarker(a, b, tuple(map(float, lr[k])) if has else None,
+                                  tuple(map(float, rr[k])) if has else None,
+                                  float(abs(lr[k, 1] - rr[k, 1])) if has else None, bool(ok[k]), state)
+        return out
+
+    def _disparities(self) -> list[float]:
+        """Disparities of markers known in both views (rectified px)."""
+        out = []
+        for n in self.names:
+            a, b = self.left.tracks[n], self.right.tracks[n]
+            if a.state != "lost" and b.state != "lost":
+                l = self.rect.left(a.uv)[0]
+                r = self.rect.right(b.uv)[0]
+                out.append(float(l[0] - r[0]) * self.rect.max_disparity_sign())
+        return out
+
+    def _acquire(self, left, right, lost_l, lost_r) -> None:
+        L, R = self.left, self.right
+        cl = L.candidates(left, lost_l) if lost_l else {}
+        cr = R.candidates(right, lost_r) if lost_r else {}
+        disp_known = self._disparities()
+        dref = float(np.median(disp_known)) if disp_known else None
+        tol = self.row_tol + 1.5
+        sign = self.rect.max_disparity_sign()
+
+        def partners(n: str, c_left_uv, right_cands) -> list[tuple[Candidate, float]]:
+            lrow = self.rect.left(c_left_uv)[0]
+            res = []
+            for c in right_cands:
+                rr = self.rect.right(c.uv)[0]
+                d = float(lrow[0] - rr[0]) * sign
+                if abs(lrow[1] - rr[1]) <= tol and d > 0:
+                    res.append((c, d))
+            return res
+
+        both = [n for n in self.names if n in lost_l and n in lost_r]
+        only_l = [n for n in lost_l if n not in lost_r]
+        only_r = [n for n in lost_r if n not in lost_l]
+
+        def dcost(d: float) -> float:
+            return 3.0 * abs(math.log(d / dref)) if dref else 0.0
+
+        # One view still has the marker: take the other view's blob on its epipolar row.
+        for n in only_l:
+            okr = self.rect.right(R.tracks[n].uv)[0]
+            best, bc = None, np.inf
+            for c in cl.get(n, []):
+                lr_ = self.rect.left(c.uv)[0]
+                d = float(lr_[0] - okr[0]) * sign
+                if abs(lr_[1] - okr[1]) <= tol and d > 0 and dcost(d) < bc:
+                    best, bc = c, dcost(d)
+            L.commit({n: best})
+        for n in only_r:
+            okl = self.rect.left(L.tracks[n].uv)[0]
+            best, bc = None, np.inf
+            for c in cr.get(n, []):
+                rr_ = self.rect.right(c.uv)[0]
+                d = float(okl[0] - rr_[0]) * sign
+                if abs(okl[1] - rr_[1]) <= tol and d > 0 and dcost(d) < bc:
+                    best, bc = c, dcost(d)
+            R.commit({n: best})
+        if not both:
+            return
+        options = {n: [] for n in both}
+        for n in both:
+            for c in cl.get(n, []):
+                for rc, d in partners(n, c.uv, cr.get(n, [])):
+                    options[n].append((c, (rc, d)))
+        known = {n: t.uv for n, t in L.tracks.items() if t.state != "lost"}
+        if known:
+            # Some markers are held: each re-found marker must join the hand (in the
+            # image and in depth) rather than lock onto a look-alike in the background.
+            paired = {n: [c for c, _ in options[n]] for n in both}
+            pick_l = choose_mono(L, {n: paired[n] or cl.get(n, []) for n in both})
+            for n in both:
+                c = pick_l.get(n)
+                if c is None:
+                    continue
+                tags = sorted([tag for cc, tag in options[n] if cc is c], key=lambda tg: dcost(tg[1]))
+                if tags and not (dref and dcost(tags[0][1]) > 3.0 * math.log(1.35)):
+                    L.commit({n: c})
+                    R.commit({n: tags[0][0]})
+                elif not paired[n]:
+                    # No partner blob in the right view (hidden, or merged with a look-alike
+                    # there): take the left one; the right view follows on its epipolar row.
+                    L.commit({n: c})
+            return
+
+        def consistent(tags, cands_l) -> float:
+            ds = np.array([tg[1] for tg in tags.values()])
+            if len(ds) < 2:
+                return 0.0
+            return 3.0 * float(np.mean(np.abs(np.log(ds / np.median(ds)))))
+
+        seeds = _seeds(self.model)
+        r_ref = reference_radius({n: cl.get(n, []) for n in both}, seeds)
+        for n in both:  # keep the search small: the most plausible few
+            ok = plausible([c for c, _ in options[n]], r_ref)
+            options[n] = sorted([o for o in options[n] if any(o[0] is c for c in ok)],
+                                key=lambda o: unary_cost(o[0], seeds.get(n), r_ref)
+                                + 0.5 * (1.0 - min(1.0, o[1][0].skin / 0.25)))[:self.left.cfg.max_candidates]
+        chosen, tags = choose_layout(options, seeds, consistent)
+        for n in both:
+            if chosen.get(n) is not None:
+                L.commit({n: chosen[n]})
+                R.commit({n: tags[n][0]})
+
+
+# --------------------------------------------------------------------------- benchmark
+
+
+def bench_markers(frames: int = 60, width: int = 640, height: int = 480, seed: int = 0,
+                  palette: str = "classic", repeats: int = 3, threads: int = 1) -> dict:
+    """Time segmentation + tracking of both views per frame pair, after the first frame.
+
+    Renders a synthetic marker-hand sequence (not timed), builds the colour model from
+    picks at the true marker centres of frame 0, then runs :class:`StereoMarkerTracker`
+    ``repeats`` times over the sequence with OpenCV limited to ``threads`` thread(s).
+    Returns {"ms_per_pair_median", "ms_per_pair_mean", "ms_per_pair_p95", "pairs", "size", ...}.
+    """
+    import time
+
+    from .autotune import model_from_picks
+    from .rig import StereoRig
+    from .stereo_match import Rectifier
+    from .synth_scene import FINGERS, BackgroundSpec, SequenceSpec, render_sequence
+
+    rig = StereoRig.make(seed=seed, width=width, height=height)
+    seq = list(render_sequence(rig, SequenceSpec(n_frames=frames, seed=seed), palette,
+                               BackgroundSpec(seed=seed + 1)))
+    model = model_from_picks(seq[0][1], {f: seq[0][3][f]["left"]["uv"] for f in FINGERS})
+    rect = Rectifier.from_rig(rig)
+    old = cv2.getNumThreads()
+    cv2.setNumThreads(threads)
+    try:
+        per: list[list[float]] = []
+        tracked = 0
+        for _ in range(repeats):
+            tk = StereoMarkerTracker(model, rect)
+            tk.update(seq[0][1], seq[0][2])
+            times = []
+            for _, left, right, _, _ in seq[1:]:
+                t0 = time.perf_counter()
+                res = tk.update(left, right)
+                times.append(time.perf_counter() - t0)
+                tracked += sum(r.state == "tracked" for r in res.values())
+            per.append(times)
+    finally:
+        cv2.setNumThreads(old)
+    best = np.min(np.array(per), axis=0) * 1000.0  # per frame, the least disturbed repeat
+    return {"ms_per_pair_median": float(np.median(best)), "ms_per_pair_mean": float(best.mean()),
+            "ms_per_pair_p95": float(np.percentile(best, 95)), "pairs": len(best),
+            "size": [width, height], "threads": threads,
+            "tracked_fraction": tracked / (repeats * len(best) * len(model.names()))}
+
+
+def evaluate_tracking(rig, frames: list, model: ColorModel, min_visible: float = 0.5,
+                      config: TrackerConfig | None = None) -> dict:
+    """Track a rendered sequence and score it against the truth.
+
+    frames: (k, left, right, truth, joints) tuples from ``synth_scene.render_sequence``.
+    A marker counts as visible in a frame when both views show at least ``min_visible``
+    of it; it counts as tracked when its pair state is ``tracked``. Errors are the
+    per-view centroid errors (px) of tracked pairs. ``reacquire`` lists, for every
+    occlusion end (visible again after >= 2 hidden frames), the frames until tracked.
+    """
+    from .stereo_match import Rectifier
+
+    tk = StereoMarkerTracker(model, Rectifier.from_rig(rig), config)
+    errs, visible, tracked, wrong = [], 0, 0, 0
+    hidden = {n: 0 for n in model.names()}
+    pending: dict[str, int] = {}
+    reacq = []
+    for k, left, right, truth, _ in frames:
+        res = tk.update(left, right)
+        for n in model.names():
+            t = truth[n]
+            vis = t["left"]["uv"] is not None and t["right"]["uv"] is not None and min(
+                t["left"]["visible"], t["right"]["visible"]) >= min_visible
+            if not vis:
+                hidden[n] += 1
+                pending.pop(n, None)
+                continue
+            if hidden[n] >= 2:
+                pending[n] = 0
+            hidden[n] = 0
+            visible += 1
+            r = res[n]
+            if r.state == "tracked":
+                tracked += 1
+                e = [float(np.hypot(*np.subtract(o.uv, t[s]["uv"]))) for s, o in (("left", r.left), ("right", r.right))]
+                errs.extend(e)
+                wrong += max(e) > 3.0
+                if n in pending:
+                    reacq.append(pending.pop(n))
+            elif n in pending:
+                pending[n] += 1
+    e = np.array(errs) if errs else np.array([np.nan])
+    return {"median_error_px": float(np.median(e)), "p95_error_px": float(np.percentile(e, 95)),
+            "tracked_fraction": tracked / max(visible, 1), "visible": visible,
+            "wrong_fraction": wrong / max(tracked, 1), "reacquire_frames": reacq + [99] * len(pending)}

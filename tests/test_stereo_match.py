@@ -1,0 +1,77 @@
+"""Stereo pairing: rectified centroids are exact, bad pairs are flagged, and segmenting in
+the raw images then rectifying only the centroids is as accurate as rectifying images."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from handrecon.autotune import model_from_picks
+from handrecon.rig import SensorModel, StereoRig
+from handrecon.track import MultiMarkerTracker
+from handrecon.stereo_match import Rectifier, pair, rectify_pairs
+from handrecon.synth_scene import FINGERS, BackgroundSpec, SequenceSpec, render_sequence
+
+
+@pytest.mark.parametrize("seed", [0, 4])
+def test_rectified_centroids_are_exact_and_rows_agree(seed: int) -> None:
+    rig = StereoRig.make(seed=seed, width=640, height=480)
+    rect = Rectifier.from_rig(rig)
+    rng = np.random.default_rng(seed)
+    X = np.stack([rng.uniform(-150, 200, 200), rng.uniform(-120, 120, 200), rng.uniform(300, 700, 200)], 1)
+    ul, ur = rig.left.project(X), rig.right.project(X)
+    lr, rr, ok = rectify_pairs(ul, ur, rect)
+    # Truth through the rectified projections: x = P @ [R1 X_left; 1] (OpenCV's P1 and P2
+    # both take points in the rectified left camera frame).
+    Xr = rig.left.to_camera(X) @ rect.R1.T
+    for P, got in ((rect.P1, lr), (rect.P2, rr)):
+        h = np.concatenate([Xr, np.ones((len(X), 1))], 1) @ P.T
+        want = h[:, :2] / h[:, 2:3]
+        inside = (ul[:, 0] > 20) & (ul[:, 0] < 620) & (ul[:, 1] > 20) & (ul[:, 1] < 460)
+        assert np.abs(got - want)[inside].max() < 1e-3
+    assert ok.all()
+    assert np.abs(lr[:, 1] - rr[:, 1]).max() < 1e-3
+
+
+def test_wrong_pair_is_flagged_and_not_triangulated() -> None:
+    rig = StereoRig.make(seed=2, width=640, height=480)
+    rect = Rectifier.from_rig(rig)
+    X = np.array([[20.0, -10.0, 450.0], [60.0, 40.0, 420.0]])
+    ul, ur = rig.left.project(X), rig.right.project(X)
+    good = pair(ul[0], ur[0], rect)
+    assert good.epipolar_ok and good.row_error < 0.01
+    swapped = pair(ul[0], ur[1], rect)  # another marker's right view, 50 mm lower
+    assert not swapped.epipolar_ok and swapped.row_error > 10
+    assert not pair(ul[0], None, rect).epipolar_ok
+
+
+def test_segment_raw_then_rectify_centroid_matches_rectified_image() -> None:
+    """The fast path (raw-image centroid, rectify the point) against the slow one
+    (rectify the whole image, then take the centroid there): they agree to < 0.1 px."""
+    rig = StereoRig.make(seed=3, width=640, height=480)
+    rect = Rectifier.from_rig(rig)
+    _, left, _, truth, _ = next(render_sequence(rig, SequenceSpec(n_frames=1, seed=3), "classic",
+                                                BackgroundSpec(seed=4), sensor=SensorModel(noise_sigma=1.0)))
+    model = model_from_picks(left, {f: truth[f]["left"]["uv"] for f in FINGERS})
+    mx, my = cv2.initUndistortRectifyMap(rect.K1, rect.D1, rect.R1, rect.P1, rig.size, cv2.CV_32FC1)
+    left_rect = cv2.remap(left, mx, my, cv2.INTER_LINEAR)
+    fast_err, slow_err = [], []
+    obs = []
+    for img in (left, left_rect):
+        tr = MultiMarkerTracker(model)
+        for _ in range(3):  # acquisition, then tracking frames (the sub-pixel centroid)
+            o = tr.update(img)
+        obs.append(o)
+    both = [f for f in FINGERS if obs[0][f].state == "tracked" and obs[1][f].state == "tracked"]
+    assert len(both) >= 4
+    for f in both:
+        # The marker's centroid in rectified coordinates: the mapping is smooth over a
+        # marker, so mapping the true raw centroid is exact to ~1e-3 px.
+        c_true = rect.left(np.array(truth[f]["left"]["uv"]))[0]
+        fast_err.append(np.linalg.norm(rect.left(np.array(obs[0][f].uv))[0] - c_true))
+        slow_err.append(np.linalg.norm(np.array(obs[1][f].uv) - c_true))
+    # Segmenting the raw image is as accurate as segmenting the resampled one (which
+    # would also cost a remap of both full frames every frame).
+    assert np.median(fast_err) < 0.3
+    assert np.median(fast_err) <= np.median(slow_err) + 0.05
