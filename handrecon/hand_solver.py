@@ -27,6 +27,11 @@ from .hand_model import HandModel, base_layout, camera_to_hand, default_hand_mod
 from .thumb_ik import solve_thumb, thumb_fk, thumb_params_from_direction
 
 
+# A start-pose frame counts only while every fingertip stays this close to its running
+# mean: marker noise at 45 cm is 1-2 mm, a finger starting to bend moves several mm.
+START_STILL_MM = 8.0
+
+
 @dataclass
 class HandPose:
     """One frame's articulation.
@@ -99,13 +104,22 @@ class HandSolver:
         pts = {f: _as_point(tips.get(f)) for f in FINGERS}
         n_need = self.model.start_frames
         if self.bases is None:
+            moved = False
             if all(p is not None for p in pts.values()):
+                if self._count and any(np.linalg.norm(pts[f] - self._sum[f] / self._count)
+                                       > START_STILL_MM for f in FINGERS):
+                    # The hand is not holding the start pose: averaging moving fingertips
+                    # would put the bases where no finger is. Start over from this frame.
+                    self._sum = {f: np.zeros(3) for f in FINGERS}
+                    self._count = 0
+                    moved = True
                 for f in FINGERS:
                     self._sum[f] += pts[f]
                 self._count += 1
             if self._count < n_need:
                 missing = [f for f in FINGERS if pts[f] is None]
                 extra = f", waiting for {', '.join(missing)}" if missing else ""
+                extra += ", hold the hand still" if moved else ""
                 return HandPose(False, f"collecting start pose {self._count}/{n_need}{extra}",
                                 joints={f: None for f in FINGERS},
                                 clamped={f: False for f in FINGERS},

@@ -44,7 +44,8 @@ class SessionSpec:
     palm_mm: palm centre in the left camera frame; start_hold: frames in the start pose;
     flex_amplitude: peak MCP angle (rad), speed: motion frequency factor (1 = a finger
     closes about once per 3 s); occlusion: (finger, first frame, length) or None;
-    gain_drift: peak-to-peak fraction of a slow brightness change (and a dim stretch).
+    gain_drift: peak-to-peak fraction of a slow brightness change (and a dim stretch);
+    base_gain: overall brightness factor (< 1: a dim room), multiplying that gain.
     """
 
     n_frames: int = 150
@@ -57,6 +58,7 @@ class SessionSpec:
     speed: float = 1.0
     occlusion: tuple[str, int, int] | None = ("index", 95, 12)
     gain_drift: float = 0.35
+    base_gain: float = 1.0
     noise_sigma: float = 2.0
     board_pairs: int = 20
     ss: int = 2
@@ -113,7 +115,7 @@ def write_session(out_dir: str | Path, spec: SessionSpec | None = None, rig: Ste
             angles, thumb = finger_motion(spec, model, k)
             joints = pose_hand(model, palm, angles, thumb)
             # Slow drift plus a dim stretch in the middle of the take.
-            gain = 1.0 + 0.5 * spec.gain_drift * math.sin(2 * math.pi * k / (4 * spec.fps))
+            gain = spec.base_gain * (1.0 + 0.5 * spec.gain_drift * math.sin(2 * math.pi * k / (4 * spec.fps)))
             if spec.n_frames * 0.55 < k < spec.n_frames * 0.7:
                 gain *= 0.7
             sensor = SensorModel(gain=gain, noise_sigma=spec.noise_sigma)

@@ -34,6 +34,7 @@ import cv2
 import numpy as np
 
 from .colors import ColorModel
+from .marker_centre import fit_circle
 from .segment import channel_luts, forward_neighbour_filter, gate_bits, ring_fraction, skin_mask
 
 STATES = ("tracked", "predicted", "lost")
@@ -99,6 +100,8 @@ class _Track:
     missing: int = 0
     window: tuple[int, int, int, int] = (0, 0, 0, 0)
     last_seen: np.ndarray | None = None  # last tracked position, kept while lost
+    r_fit: float | None = None  # marker radius px from recent circle fits
+    fit_misses: int = 0
     seen_frame: int = -10**9  # tracker frame count when last tracked
 
     @property
@@ -310,7 +313,28 @@ class MultiMarkerTracker:
         if mo["m00"] <= 0:
             return None
         uv = np.array([x0 + cx0 + mo["m10"] / mo["m00"], y0 + cy0 + mo["m01"] / mo["m00"]])
+        centre = self._circle_centre(t, sel8, area)
+        if centre is not None:
+            uv = np.array([x0 + cx0 + centre[0], y0 + cy0 + centre[1]])
         return uv, area, (x0 + cx, y0 + cy, cw, ch), False
+
+    @staticmethod
+    def _circle_centre(t: _Track, blob: np.ndarray, area: float) -> tuple[float, float] | None:
+        """The ball's centre from a circle fit when its disc is partly hidden (see
+        :mod:`handrecon.marker_centre`), else None (the weighted centroid stands)."""
+        if area < math.pi * 4.0 ** 2:  # too small for an outline worth fitting
+            return None
+        fit = fit_circle(blob, t.r_fit)
+        if fit is None:
+            t.fit_misses += 1
+            if t.fit_misses > 10:  # the prior may be stale (the hand moved in depth)
+                t.r_fit = None
+            return None
+        cx, cy, r = fit
+        t.fit_misses = 0
+        t.r_fit = r if t.r_fit is None else 0.8 * t.r_fit + 0.2 * r
+        # An unhidden disc is better served by the centroid of all its pixels.
+        return (cx, cy) if area < 0.92 * math.pi * (r + 0.5) ** 2 else None
 
     def _weight_lut(self, name: str, ref: float) -> np.ndarray:
         """(256,) uint8 saturation -> weight: 13 at the model's lower bound, 255 from ``ref``
@@ -625,6 +649,26 @@ class StereoMarker:
     state: str
 
 
+def depth_consistent(disparity: np.ndarray, ok: np.ndarray, spread: float) -> np.ndarray:
+    """(N,) bool: a marker's disparity (px) lies within ``spread`` (fraction) of the median
+    of the *other* markers that pair, when at least two others do.
+
+    The fingertips of one hand are within a hand's depth of each other; a pair that also
+    meets the row test yet sits far in front of or behind the rest is a lock onto a
+    look-alike on the same image row (background clutter is far behind the hand).
+    """
+    good = np.ones(len(disparity), bool)
+    idx = np.nonzero(ok)[0]
+    if len(idx) < 3:
+        return good
+    for k in idx:
+        others = disparity[[j for j in idx if j != k]]
+        med = float(np.median(others))
+        if abs(disparity[k] - med) > spread * abs(med):
+            good[k] = False
+    return good
+
+
 class StereoMarkerTracker:
     """Both views: per-view tracking, joint acquisition, epipolar pairing of the centroids.
 
@@ -634,12 +678,14 @@ class StereoMarkerTracker:
     """
 
     def __init__(self, model: ColorModel, rectifier, config: TrackerConfig | None = None,
-                 row_tol: float = 2.5, max_epipolar_fail: int = 3):
+                 row_tol: float = 2.5, max_epipolar_fail: int = 3,
+                 max_disparity_spread: float = 0.35):
         self.model = model
         self.rect = rectifier
         self.left = MultiMarkerTracker(model, config)
         self.right = MultiMarkerTracker(model, config)
         self.row_tol = row_tol
+        self.max_disparity_spread = max_disparity_spread
         self.max_fail = max_epipolar_fail
         self.fail = {n: 0 for n in model.names()}
         self.names = model.names()
@@ -673,6 +719,7 @@ class StereoMarkerTracker:
         ul = np.array([ol[n].uv if ol[n].uv is not None else nan for n in self.names], float)
         ur = np.array([orr[n].uv if orr[n].uv is not None else nan for n in self.names], float)
         lr, rr, ok = rectify_pairs(ul, ur, self.rect, self.row_tol)
+        ok = ok & depth_consistent(lr[:, 0] - rr[:, 0], ok, self.max_disparity_spread)
         out = {}
         for k, n in enumerate(self.names):
             a, b = ol[n], orr[n]
@@ -852,13 +899,16 @@ def evaluate_tracking(rig, frames: list, model: ColorModel, min_visible: float =
     frames: (k, left, right, truth, joints) tuples from ``synth_scene.render_sequence``.
     A marker counts as visible in a frame when both views show at least ``min_visible``
     of it; it counts as tracked when its pair state is ``tracked``. Errors are the
-    per-view centroid errors (px) of tracked pairs. ``reacquire`` lists, for every
+    per-view errors (px) of tracked pairs against the projection of the ball's centre
+    (what the 3D point needs; the centroid of the visible part is biased wherever the
+    finger hides some of the ball); ``median_centroid_error_px`` is against the centroid
+    of the ball's visible pixels. ``reacquire`` lists, for every
     occlusion end (visible again after >= 2 hidden frames), the frames until tracked.
     """
     from .stereo_match import Rectifier
 
     tk = StereoMarkerTracker(model, Rectifier.from_rig(rig), config)
-    errs, visible, tracked, wrong = [], 0, 0, 0
+    errs, cerrs, visible, tracked, wrong = [], [], 0, 0, 0
     hidden = {n: 0 for n in model.names()}
     pending: dict[str, int] = {}
     reacq = []
@@ -879,14 +929,19 @@ def evaluate_tracking(rig, frames: list, model: ColorModel, min_visible: float =
             r = res[n]
             if r.state == "tracked":
                 tracked += 1
-                e = [float(np.hypot(*np.subtract(o.uv, t[s]["uv"]))) for s, o in (("left", r.left), ("right", r.right))]
+                e = [float(np.hypot(*np.subtract(o.uv, t[s]["uv_center"])))
+                     for s, o in (("left", r.left), ("right", r.right))]
                 errs.extend(e)
+                cerrs.extend(float(np.hypot(*np.subtract(o.uv, t[s]["uv"])))
+                             for s, o in (("left", r.left), ("right", r.right)))
                 wrong += max(e) > 3.0
                 if n in pending:
                     reacq.append(pending.pop(n))
             elif n in pending:
                 pending[n] += 1
     e = np.array(errs) if errs else np.array([np.nan])
+    ce = np.array(cerrs) if cerrs else np.array([np.nan])
     return {"median_error_px": float(np.median(e)), "p95_error_px": float(np.percentile(e, 95)),
+            "median_centroid_error_px": float(np.median(ce)),
             "tracked_fraction": tracked / max(visible, 1), "visible": visible,
             "wrong_fraction": wrong / max(tracked, 1), "reacquire_frames": reacq + [99] * len(pending)}

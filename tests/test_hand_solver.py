@@ -125,3 +125,29 @@ def test_bench_ik_reports_both_methods():
     for k in ("root_ms_per_frame", "thesis_ms_per_frame", "root_mean_iterations", "thesis_mean_iterations"):
         assert r[k] > 0
     assert r["root_mean_iterations"] < r["thesis_mean_iterations"]
+
+
+def test_start_pose_needs_a_still_hand():
+    """Frames in which the fingers are already moving do not make the start pose."""
+    from handrecon.hand_model import default_hand_model
+    from handrecon.hand_solver import HandSolver, synthetic_start_tips
+
+    model = default_hand_model()
+    solver = HandSolver(model)
+    tips = synthetic_start_tips(model, np.array([30.0, 40.0, 450.0]))
+    n = model.start_frames
+    for k in range(n - 1):  # almost enough still frames ...
+        assert not solver.update(tips).initialised
+    bent = dict(tips)
+    bent["index"] = tips["index"] + np.array([0.0, 5.0, -12.0])  # ... then a finger moves
+    pose = solver.update(bent)
+    assert not pose.initialised and "still" in pose.status
+    for k in range(n - 1):  # the count starts again with the hand back in place
+        assert not solver.update(tips).initialised
+    pose = solver.update(tips)
+    assert pose.initialised
+    for f, b in solver.bases_camera().items():
+        expect = tips[f] - 3 * model.phalanx_mm[f] * (
+            np.array([0, -1.0, 0]) if f != "thumb" else
+            np.array([1, -1, -1]) * model.thumb_direction / np.linalg.norm(model.thumb_direction))
+        assert np.linalg.norm(b - expect) < 1e-6, f

@@ -66,12 +66,12 @@ def test_segment_raw_then_rectify_centroid_matches_rectified_image() -> None:
     both = [f for f in FINGERS if obs[0][f].state == "tracked" and obs[1][f].state == "tracked"]
     assert len(both) >= 4
     for f in both:
-        # The marker's centroid in rectified coordinates: the mapping is smooth over a
-        # marker, so mapping the true raw centroid is exact to ~1e-3 px.
-        c_true = rect.left(np.array(truth[f]["left"]["uv"]))[0]
+        # The ball's centre in rectified coordinates: the mapping is smooth over a
+        # marker, so mapping the true raw point is exact to ~1e-3 px.
+        c_true = rect.left(np.array(truth[f]["left"]["uv_center"]))[0]
         fast_err.append(np.linalg.norm(rect.left(np.array(obs[0][f].uv))[0] - c_true))
         slow_err.append(np.linalg.norm(np.array(obs[1][f].uv) - c_true))
     # Segmenting the raw image is as accurate as segmenting the resampled one (which
     # would also cost a remap of both full frames every frame).
-    assert np.median(fast_err) < 0.3
+    assert np.median(fast_err) < 0.6  # px from the ball centre; every ball is partly hidden here
     assert np.median(fast_err) <= np.median(slow_err) + 0.05
