@@ -64,7 +64,9 @@ def marker_bgr(model: ColorModel) -> dict[str, tuple[int, int, int]]:
         except KeyError:
             continue
         ranges = m.hue_ranges()
-        hue = np.mean([(a + b) / 2 for a, b in ranges]) if ranges else 0.0
+        # Hue is an angle: red's bins sit at both ends of 0-180, so average on the circle.
+        ang = [np.pi * (a + b) / 180.0 for a, b in ranges] or [0.0]
+        hue = (np.degrees(np.arctan2(np.mean(np.sin(ang)), np.mean(np.cos(ang)))) / 2.0) % 180.0
         r, g, b = colorsys.hsv_to_rgb(float(hue) / 180.0, 0.85, 0.95)
         out[name] = (int(b * 255), int(g * 255), int(r * 255))
     return out
