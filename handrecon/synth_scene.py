@@ -478,38 +478,6 @@ def _render_objects(cam: Camera, bg: np.ndarray, prims: list[_Prim], ss: int, n_
     return img, truth
 
 
-_VIGNETTE: dict = {}
-_NOISE: dict = {}
-
-
-def apply_sensor(sensor: SensorModel, img: np.ndarray, rng: np.random.Generator,
-                 jpeg_quality: int | None = 85) -> np.ndarray:
-    """``SensorModel.apply`` (same model, cached vignetting, float32 noise) + MJPG-like JPEG."""
-    h, w = img.shape[:2]
-    out = img
-    if sensor.blur_sigma > 0:
-        out = cv2.GaussianBlur(out, (0, 0), sensor.blur_sigma)
-    key = (h, w, sensor.vignetting)
-    if key not in _VIGNETTE:
-        yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
-        r2 = ((xx - w / 2) ** 2 + (yy - h / 2) ** 2) / ((w / 2) ** 2 + (h / 2) ** 2)
-        _VIGNETTE[key] = ((1 - sensor.vignetting * r2) * 255.0)[:, :, None].astype(np.float32)
-    out = out * (_VIGNETTE[key] * np.float32(sensor.gain))
-    if sensor.noise_sigma > 0:
-        # A bank of unit noise drawn once, read at a random offset per frame: per-frame
-        # noise at a fraction of the cost of drawing 1M normals.
-        bank = _NOISE.get((h, w))
-        if bank is None:
-            bank = _NOISE[(h, w)] = np.random.default_rng(4242).standard_normal((h + 97, w + 101, 3), dtype=np.float32)
-        oy, ox = rng.integers(0, 97), rng.integers(0, 101)
-        out += bank[oy:oy + h, ox:ox + w] * np.float32(sensor.noise_sigma)
-    u8 = np.clip(out + 0.5, 0, 255).astype(np.uint8)
-    if jpeg_quality:
-        ok, buf = cv2.imencode(".jpg", u8, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
-        u8 = cv2.imdecode(buf, cv2.IMREAD_COLOR)
-    return u8
-
-
 def render_hand_pair(rig: StereoRig, joints: dict[str, np.ndarray], palette: dict | MarkerStyle | str,
                      background: BackgroundSpec, sensor: SensorModel, rng: np.random.Generator,
                      ss: int = 2, occluders: list[Occluder] | None = None, frame: int = 0,
@@ -548,7 +516,7 @@ def render_hand_pair(rig: StereoRig, joints: dict[str, np.ndarray], palette: dic
             for ball in balls:
                 _render_objects(cam, bg, [ball], ss, 0, inplace=True)
         img, tr = _render_objects(cam, bg, prims, ss, len(markers))
-        images.append(apply_sensor(sensor, img, rng, jpeg_quality))
+        images.append(sensor.apply(img, rng, jpeg_quality))
         per_view.append(tr)
     truth = {f: {"center": np.asarray(joints[f][3], float).tolist(), "left": per_view[0][k],
                  "right": per_view[1][k]} for k, f in enumerate(FINGERS)}
