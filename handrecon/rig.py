@@ -125,7 +125,22 @@ class Camera:
             j22 = radial + 2 * y * y * dradial + 6 * p1 * y + 2 * p2 * x
             det = j11 * j22 - j12 * j12
             p = p - np.stack([(j22 * fxr - j12 * fyr) / det, (j11 * fyr - j12 * fxr) / det], axis=1)
+        # A strong barrel model folds back (r * radial(r) stops growing) before the image
+        # corners: pixels beyond the fold see no ray at all. They are NaN, not garbage.
+        r_fold = self.fold_radius()
+        with np.errstate(invalid="ignore"):
+            bad = ~np.isfinite(p).all(axis=1) | (np.hypot(p[:, 0], p[:, 1]) > r_fold)
+            bad |= np.abs(self.distort_normalized(p) - np.stack([xd, yd], axis=1)).max(axis=1) > 1e-9
+        p[bad] = np.nan
         return p
+
+    def fold_radius(self) -> float:
+        """Ideal radius (normalised) where the radial model stops being one-to-one, or inf."""
+        k1, k2, _, _, k3 = self.dist
+        r = np.linspace(0.0, 4.0, 4001)
+        slope = 1 + 3 * k1 * r ** 2 + 5 * k2 * r ** 4 + 7 * k3 * r ** 6  # d/dr of r * radial(r)
+        folded = np.nonzero(slope <= 0)[0]
+        return float(r[folded[0]]) if len(folded) else float("inf")
 
     def pixel_normalized(self, ss: int = 1) -> np.ndarray:
         """Ideal normalised coordinates of every supersample of the image.
@@ -308,7 +323,8 @@ class SensorModel:
         """(H, W, 3) float [0, 1] -> (H, W, 3) uint8 BGR; ``jpeg_quality`` adds an MJPG-like
         JPEG round trip."""
         h, w = img.shape[:2]
-        out = img.astype(np.float32, copy=False)
+        # Pixels beyond a lens model's fold have no ray (NaN): they record black.
+        out = np.nan_to_num(img.astype(np.float32, copy=False), nan=0.0)
         if self.blur_sigma > 0:
             out = cv2.GaussianBlur(out, (0, 0), self.blur_sigma)
         out = out * (self._vignette(h, w) * np.float32(self.gain))
@@ -388,6 +404,7 @@ def render_chessboard_view(camera: Camera, board: Chessboard, pose: BoardPose, s
         parity = (np.floor(np.where(inside, bx, 0) / sq).astype(np.int64)
                   + np.floor(np.where(inside, by, 0) / sq).astype(np.int64)) & 1
     val = np.where(inside, np.where(in_squares & (parity == 0), 0.06, 0.85), background)
+    val = np.where(np.isfinite(w), val, 0.0)  # beyond the lens model's fold: no light
     grey = val.mean(axis=2).astype(np.float32)
     return np.repeat(grey[:, :, None], 3, axis=2)
 

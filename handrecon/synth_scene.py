@@ -351,6 +351,7 @@ class _Background:
                 t = (D - o[2]) / d[:, 2]
                 hits.append(o[None, :2] + t[:, None] * d[:, :2])
             allp = np.concatenate(hits)
+            allp = allp[np.isfinite(allp).all(axis=1)]  # pixels beyond a lens model's fold
             bounds = (float(allp[:, 0].min()) - 5, float(allp[:, 1].min()) - 5,
                       float(allp[:, 0].max()) + 5, float(allp[:, 1].max()) + 5)
             tex, x0, y0 = _texture(spec, palette, bounds)

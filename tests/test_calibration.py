@@ -190,3 +190,18 @@ def test_missing_key_and_wrong_size(session, tmp_path):
         load_calibration(folder / "stereo.yaml", expected_size=(320, 240))
     with pytest.raises(HandreconError, match="not found"):
         load_calibration(tmp_path / "absent.yaml")
+
+
+def test_lens_that_folds_back_renders_black_corners():
+    """k1 = -0.35 with a small k2 stops being one-to-one before the image corners: those
+    pixels see nothing (black), the rest of the view is rendered normally."""
+    from handrecon.rig import render_board_pair
+
+    rig = StereoRig.make(seed=0, focal_px=0.8 * 640, k1=-0.35)
+    for cam in (rig.left, rig.right):
+        cam.dist[1] = 0.0
+    assert rig.left.fold_radius() < 1.0
+    pose = random_board_poses(rig, BOARD, 1, seed=1)[0]
+    left, _ = render_board_pair(rig, BOARD, pose, ss=1)
+    assert left[0, 0].max() < 10 and left[240, 320].max() > 40
+    assert find_corners(left, (9, 6)) is not None
