@@ -81,6 +81,8 @@ class ColorModel:
     """All five markers, keyed by finger name in MARKER_NAMES order."""
 
     markers: dict[str, MarkerColor]
+    # Warnings from building the model (not saved): e.g. a marker too skin-like.
+    notes: list[str] = field(default_factory=list, compare=False)
 
     def __getitem__(self, name: str) -> MarkerColor:
         return self.markers[name]

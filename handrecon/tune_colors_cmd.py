@@ -1,7 +1,8 @@
 """``handrecon tune-colors``: build configs/colors.yaml from one start-pose frame.
 
 Three ways: ``--pick NAME=X,Y`` for each marker, ``--auto`` (markers found and named from
-the hand geometry, :mod:`handrecon.autotune`), or ``--interactive`` (a VTK window over the
+the hand geometry on frames N, N+3, ..., N+15 of the start pose, the set most of them
+agree on kept: :mod:`handrecon.autotune`), or ``--interactive`` (a VTK window over the
 frame: click each marker in turn; keys widen / narrow its saturation range with the mask
 updated live). All write the YAML atomically and, with ``--preview``, a PNG of every
 marker's mask coloured over the frame with its name.
@@ -16,7 +17,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .autotune import TuneError, auto_markers, model_from_picks, parse_picks, sample_marker
+from .autotune import TuneError, auto_markers_multi, model_from_picks, parse_picks, sample_marker
 from .colors import MARKER_NAMES, ColorModel, MarkerColor, save_colors
 from .errors import HandreconError
 from .fileio import atomic_path
@@ -41,6 +42,34 @@ def read_frame(spec: str, frame: int) -> np.ndarray:
         if img is None:
             raise TuneError(f"frame {frame} of {spec} could not be decoded")
         return img
+
+
+AUTO_STEP, AUTO_FRAMES = 3, 6  # --auto looks at frames N, N+3, ..., N+15 (those that exist)
+
+
+def read_frames(spec: str, first: int, step: int = AUTO_STEP, count: int = AUTO_FRAMES) -> list[np.ndarray]:
+    """Frames first, first+step, ... (up to ``count``) of a SRC; the source may end early,
+    but frame ``first`` must exist (TuneError otherwise). Undecodable later frames are skipped."""
+    from .errors import EndOfStream
+    from .sources import open_source
+
+    if first < 0:
+        raise TuneError(f"--frame must be >= 0, got {first}")
+    want = {first + i * step for i in range(count)}
+    out: list[np.ndarray] = []
+    with open_source(spec) as src:
+        for k in range(max(want) + 1):
+            try:
+                img = src.read().image
+            except EndOfStream:
+                if k <= first:
+                    raise TuneError(f"--frame {first}: {spec} has fewer frames") from None
+                break
+            if k == first and img is None:
+                raise TuneError(f"frame {first} of {spec} could not be decoded")
+            if k in want and img is not None:
+                out.append(img)
+    return out
 
 
 def marker_bgr(m: MarkerColor) -> tuple[int, int, int]:
@@ -93,14 +122,19 @@ def tune_colors_command(left: str, frame: int, pick: list[str], auto: bool, inte
     picks = parse_picks(pick) if pick else None  # bad names fail before any reading
     if interactive and not has_display():
         raise TuneError("--interactive needs a display (none found); use --pick or --auto")
-    bgr = read_frame(left, frame)
-    if picks is not None:
-        model = model_from_picks(bgr, picks)
-    elif auto:
-        model, _ = auto_markers(bgr)
+    if auto:
+        # Several frames of the start pose: a ball passing a marker, or a background blob
+        # winning by chance on one frame, is outvoted by the others.
+        frames = read_frames(left, frame)
+        model, _, used = auto_markers_multi(frames)
+        bgr = frames[used]
+        if len(frames) > 1:
+            print(f"--auto: {len(frames)} start-pose frames from {frame} (step {AUTO_STEP}); "
+                  f"model from frame {frame + used * AUTO_STEP}")
     else:
-        model = InteractiveTuner(bgr).run()
-    for line in model.overlaps():
+        bgr = read_frame(left, frame)
+        model = model_from_picks(bgr, picks) if picks is not None else InteractiveTuner(bgr).run()
+    for line in model.notes + model.overlaps():
         print(f"handrecon: warning: {line}", file=sys.stderr)
     save_colors(model, out)
     print(f"wrote {out}: " + ", ".join(

@@ -56,3 +56,159 @@ def test_auto_model_tracks_as_well_as_hand_picked() -> None:
     assert ra["tracked_fraction"] >= rp["tracked_fraction"] - 0.02
     assert ra["median_error_px"] <= rp["median_error_px"] + 0.05
     assert ra["median_error_px"] < 0.4  # px from the ball centre (0.37 here)
+
+
+# --------------------------------------------------------------------------- failure cases
+# found by the evaluation matrix (moving balls, clutter, a red stripe at the thumb, a
+# long lens): each rendered, failing before the fix, named correctly after it.
+
+
+def _seed_errors(model, truth) -> list[float]:
+    return [float(np.linalg.norm(np.subtract(model[f].seed_uv, truth[f]["left"]["uv"]))) for f in FINGERS]
+
+
+def test_moving_ball_merged_with_a_marker_is_outvoted_by_later_frames() -> None:
+    from handrecon.autotune import auto_markers_multi
+    from handrecon.rig import SensorModel
+    from handrecon.synth_scene import PALETTES, Occluder, render_hand_pair, sequence_joints
+
+    rig = StereoRig.make(seed=6, width=640, height=480)
+    joints = sequence_joints(rig, SequenceSpec(seed=6), 0)  # held still: the start pose
+    rng = np.random.default_rng(0)
+    frames = []
+    for k in range(6):  # frames N, N+3, ..., N+15 of a take
+        # A ball of the middle marker's blue just behind it in the first frame (the two
+        # merge into one non-round blob), flying off 24 mm per sampled frame.
+        ball = Occluder(a=joints["middle"][3] + np.array([-14.0 - 24.0 * k, -6.0, 40.0]), radius=10.0,
+                        colour=PALETTES["classic"]["middle"])
+        left, _, truth = render_hand_pair(rig, joints, "classic", BackgroundSpec(seed=7), SensorModel(), rng,
+                                          ss=1, occluders=[ball], frame=k, jpeg_quality=85)
+        frames.append(left)
+    try:  # the first frame alone has no middle candidate
+        alone_ok = max(_seed_errors(auto_markers(frames[0])[0], truth)) < 2.0
+    except TuneError:
+        alone_ok = False
+    assert not alone_ok
+    model, blobs, used = auto_markers_multi(frames)
+    assert used != 0
+    assert max(_seed_errors(model, truth)) < 2.0
+    assert model.notes == []
+
+
+def test_small_skin_ringed_gap_blobs_do_not_displace_markers() -> None:
+    # 20 marker-coloured shapes behind the hand: bits of them between the fingers are
+    # small blobs ringed by skin.
+    rig = StereoRig.make(seed=1, width=640, height=480)
+    _, left, _, truth, _ = next(render_sequence(rig, SequenceSpec(n_frames=1, seed=1), "classic",
+                                                BackgroundSpec(seed=1, n_shapes=60, marker_colored=20), ss=1))
+    model, _ = auto_markers(left)
+    assert max(_seed_errors(model, truth)) < 2.0
+
+
+def _blob(x, y, area=380.0, hue=0.0, skin=0.25):
+    from handrecon.autotune import Blob
+
+    return Blob(np.array([x, y], float), area, hue, 200.0, (0, 0, 1, 1), skin)
+
+
+# A start-pose layout (px), as rendered: thumb, index, middle, ring, little.
+_HAND = [(515, 225), (420, 114), (388, 99), (356, 113), (324, 152)]
+_HUES = [0, 60, 110, 30, 150]
+
+
+def test_set_needs_markers_of_one_size_and_does_not_overreward_skin() -> None:
+    from handrecon.autotune import choose_set, rank_blobs
+
+    true = [_blob(x, y, area=380, hue=h, skin=s) for (x, y), h, s in zip(_HAND, _HUES, (0.7, 0.24, 0.17, 0.26, 0.28))]
+    # Gap blobs between the fingers: a fifth of a marker's area, ringed by skin, of the
+    # middle / ring / little hues.
+    gaps = [_blob(404, 165, 101, 108, 0.79), _blob(405, 177, 119, 28, 0.80), _blob(404, 205, 92, 152, 0.78),
+            _blob(372, 168, 177, 178, 0.82)]
+    # Many of them (the clutter scene had 10): the markers must survive the candidate cut.
+    gaps += [_blob(340 + 32 * (i % 3), 185 + 12 * i, 60 + 8 * i, (17 * i) % 180, 0.8) for i in range(10)]
+    best, cost = choose_set(rank_blobs(gaps + true))
+    assert {tuple(b.uv) for b in best} == {tuple(b.uv) for b in true}
+    # Two markers and three gap blobs: areas 2-4x apart, never a set.
+    best, _ = choose_set(true[:2] + gaps[:3])
+    assert best is None
+
+
+def test_thumb_placement_beats_a_background_blob_of_the_thumbs_colour() -> None:
+    import handrecon.autotune as at
+
+    fingers = [_blob(x, y, area=300, hue=h, skin=0.22) for (x, y), h in zip(_HAND[1:], _HUES[1:])]
+    thumb = _blob(*_HAND[0], area=325, hue=2, skin=0.59)
+    # A red background blob below the hand, a closer size match to the others.
+    decoy = _blob(470, 330, area=300, hue=4, skin=0.33)
+    best, _ = at.choose_set(fingers + [thumb, decoy])
+    assert any(b is thumb for b in best) and not any(b is decoy for b in best)
+    a, h = at.thumb_placement(np.array([b.uv for b in [thumb] + fingers]), list(FINGERS))
+    assert 0.5 < a < 1.5 and -2.2 < h < -1.0  # index side, below the fingertip line
+
+
+def _session_start_frame(seed: int, palette: str = "classic"):
+    """A start-pose frame as synth_session renders it (its hand, 450 mm), long lens."""
+    from handrecon.hand_model import default_hand_model
+    from handrecon.hand_solver import pose_hand
+    from handrecon.rig import SensorModel
+    from handrecon.synth_scene import render_hand_pair
+    from handrecon.synth_session import SessionSpec, finger_motion
+
+    hm, spec = default_hand_model(), SessionSpec()
+    angles, thumb = finger_motion(spec, hm, 0)
+    joints = pose_hand(hm, np.asarray(spec.palm_mm), angles, thumb)
+    rig = StereoRig.make(seed=seed, width=640, height=480, focal_px=1.5 * 640)
+    left, _, truth = render_hand_pair(rig, joints, palette, BackgroundSpec(seed=seed), SensorModel(noise_sigma=2.0),
+                                      np.random.default_rng(seed), ss=1, jpeg_quality=85)
+    return rig, joints, left, truth
+
+
+def test_red_marker_floor_clears_the_skin_but_keeps_the_marker() -> None:
+    import cv2
+
+    from handrecon.colors import hue_bin
+    from handrecon.segment import marker_mask
+
+    rig, joints, left, truth = _session_start_frame(0)
+    model, blobs = auto_markers(left)
+    assert max(_seed_errors(model, truth)) < 2.0
+    hsv = cv2.cvtColor(left, cv2.COLOR_BGR2HSV)
+    # Skin sampled independently: 5 x 5 patches on the middle of every phalanx.
+    pts = np.vstack([0.5 * (joints[f][j] + joints[f][j + 1]) for f in FINGERS for j in range(2)])
+    uv = np.round(rig.left.project(pts)).astype(int)
+    skin = np.vstack([hsv[v - 2:v + 3, u - 2:u + 3].reshape(-1, 3) for u, v in uv])
+    thumb = model["thumb"]
+    in_bins = np.isin(hue_bin(skin[:, 0]), thumb.selected_bins)
+    assert in_bins.sum() > 100  # skin shares the red marker's hue bins
+    assert thumb.sat_range[0] > np.percentile(skin[in_bins, 1], 99) + 10
+    assert (marker_mask(left, thumb)[uv[:, 1], uv[:, 0]] > 0).mean() < 0.02
+    # ... and still takes the marker itself.
+    x, y = truth["thumb"]["left"]["uv"]
+    r = blobs[0].radius
+    yy, xx = np.mgrid[: left.shape[0], : left.shape[1]]
+    disc = np.hypot(xx - x, yy - y) <= 0.8 * r
+    assert (marker_mask(left, thumb)[disc] > 0).mean() > 0.85
+
+
+def test_skin_like_marker_is_named_in_a_warning_and_keeps_its_pixels() -> None:
+    from handrecon.autotune import skin_safe_floor
+    from handrecon.colors import MarkerColor
+
+    rng = np.random.default_rng(3)
+
+    def px(n, s_mean, hue=5):
+        return np.stack([np.full(n, hue), np.clip(rng.normal(s_mean, 6, n), 0, 255), np.full(n, 180)], 1).astype(np.uint8)
+
+    def marker():
+        return MarkerColor("thumb", [0.0] * 16, [0, 15], (90, 255))
+
+    m, pale = marker(), px(300, 125)  # a pale orange: its saturation overlaps the skin's
+    warn = skin_safe_floor(m, pale, px(2000, 110))
+    assert len(warn) == 1 and "thumb" in warn[0] and "skin-like" in warn[0]
+    assert (pale[:, 1] >= m.sat_range[0]).mean() >= 0.9  # most of the marker kept
+    m = marker()  # a saturated red: floor 20 above the skin's p99, no warning
+    assert skin_safe_floor(m, px(300, 220), px(2000, 110)) == []
+    assert m.sat_range[0] >= 135
+    m = marker()  # a margin under 20: said so
+    warn = skin_safe_floor(m, px(300, 150), px(2000, 110))
+    assert len(warn) == 1 and "only" in warn[0] and "thumb" in warn[0]

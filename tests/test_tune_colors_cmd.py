@@ -132,3 +132,24 @@ def test_interactive_mode_by_events(scene) -> None:
     model = t.model()
     for f in FINGERS:
         assert np.linalg.norm(np.subtract(model[f].seed_uv, uv[f])) < 1.5  # clicks land on whole pixels
+
+
+def test_auto_reads_several_start_pose_frames(scene, tmp_path: Path, capsys) -> None:
+    from handrecon.autotune import TuneError
+    from handrecon.tune_colors_cmd import read_frames
+
+    png, left, uv = scene
+    d = tmp_path / "take"
+    d.mkdir()
+    for k in range(8):  # a take of 8 frames; the hand shifted 1 px in frame 3 and later
+        cv2.imwrite(str(d / f"f{k:02d}.png"), left if k < 3 else np.roll(left, 1, axis=1))
+    got = read_frames(str(d / "f*.png"), 2)  # frames 2, 5 (8, 11, ... do not exist)
+    assert len(got) == 2 and np.array_equal(got[0], left) and not np.array_equal(got[1], left)
+    with pytest.raises(TuneError, match="--frame 9: .* has fewer frames"):
+        read_frames(str(d / "f*.png"), 9)
+    out = tmp_path / "auto.yaml"
+    assert main(["tune-colors", "--left", str(d / "f*.png"), "--frame", "1", "--auto", "--out", str(out)]) == 0
+    assert "3 start-pose frames from 1" in capsys.readouterr().out
+    model = load_colors(out)
+    for f in FINGERS:
+        assert np.linalg.norm(np.subtract(model[f].seed_uv, uv[f])) < 2.5
