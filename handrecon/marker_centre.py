@@ -13,6 +13,8 @@ marker's) the caller keeps its centroid.
 
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 
@@ -25,21 +27,30 @@ _MIN_KEPT_FRACTION = 0.45
 _ROUNDS = 3
 
 
-def _kasa(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float] | None:
-    """Algebraic least-squares circle through points: (cx, cy, r) or None if degenerate."""
-    n = float(len(x))
-    mx, my = x.mean(), y.mean()
-    u, v = x - mx, y - my  # centred: well conditioned normal equations
-    suu, svv, suv = (u * u).sum(), (v * v).sum(), (u * v).sum()
-    z = u * u + v * v
-    suz, svz = (u * z).sum(), (v * z).sum()
+def _kasa_sums(g: np.ndarray) -> tuple[float, float, float] | None:
+    """Algebraic least-squares (Kasa) circle from the (4, 4) moment matrix ``g`` = F^T F of
+    the points' features F = [u, v, u^2 + v^2, 1], u and v in pixels about a fixed origin
+    near the points (keeps the raw sums well conditioned): (a, b, r) about that origin,
+    or None if degenerate. Same circle as the centred normal equations, from raw sums, so
+    one matrix product per trimming round does all the per-point work."""
+    g = g.tolist()
+    n = g[3][3]
+    su, sv, sz = g[0][3], g[1][3], g[2][3]
+    mu, mv = su / n, sv / n
+    suu = g[0][0] - su * mu  # second moments about the points' mean
+    svv = g[1][1] - sv * mv
+    suv = g[0][1] - su * mv
+    c2 = 2.0 * n * (mu * mu + mv * mv)
+    # sum(U * (U^2 + V^2)) and sum(V * (U^2 + V^2)) with U = u - mu, V = v - mv
+    suz = g[0][2] - 2 * mu * g[0][0] - 2 * mv * g[0][1] - mu * sz + mu * c2
+    svz = g[1][2] - 2 * mu * g[0][1] - 2 * mv * g[1][1] - mv * sz + mv * c2
     det = suu * svv - suv * suv
     if abs(det) < 1e-9:
         return None
     a = 0.5 * (svv * suz - suv * svz) / det
     b = 0.5 * (suu * svz - suv * suz) / det
     r2 = a * a + b * b + (suu + svv) / n
-    return float(mx + a), float(my + b), float(np.sqrt(r2))
+    return mu + a, mv + b, math.sqrt(r2)
 
 
 def fit_circle(blob: np.ndarray, r_prior: float | None = None) -> tuple[float, float, float] | None:
@@ -54,29 +65,53 @@ def fit_circle(blob: np.ndarray, r_prior: float | None = None) -> tuple[float, f
     contours, _ = cv2.findContours(blob, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     if not contours:
         return None
-    pts = max(contours, key=len).reshape(-1, 2).astype(np.float64)
-    if len(pts) < _MIN_POINTS:
+    c = max(contours, key=len) if len(contours) > 1 else contours[0]
+    n_all = len(c)
+    if n_all < _MIN_POINTS:
         return None
-    x, y = pts[:, 0], pts[:, 1]
-    fit = _kasa(x, y)
+    need = max(_MIN_POINTS, _MIN_KEPT_FRACTION * n_all)
+    # Features [u, v, u^2 + v^2, 1] about the first outline point (within the blob's
+    # diameter of every other: the raw sums stay well conditioned). Each trimming round is
+    # then one product for the distances and one for the moments: this runs for every
+    # marker in both views every frame, so numpy calls are kept few.
+    F = np.empty((n_all, 4))
+    uv = F[:, :2]
+    np.subtract(c.reshape(-1, 2), c[0, 0], out=uv, casting="unsafe")
+    np.einsum("ij,ij->i", uv, uv, out=F[:, 2])
+    F[:, 3] = 1.0
+    o = c[0, 0]
+    fit = _kasa_sums(F.T @ F)
+    q = None
     for _ in range(_ROUNDS):
         if fit is None:
             return None
-        cx, cy, r = fit
-        d = np.hypot(x - cx, y - cy) - r
-        keep = d > -max(_INSIDE_PX, _INSIDE_FRAC * r)
-        if keep.sum() < max(_MIN_POINTS, _MIN_KEPT_FRACTION * len(pts)):
-            return None  # most of the outline is not on one circle: not a partly hidden ball
-        if keep.all():
+        a, b, r = fit
+        # Squared distance of every point to (a, b) is F @ [-2a, -2b, 1, a^2 + b^2]; a point
+        # is kept while its distance exceeds r - tol (compared squared: no roots needed).
+        q = F @ np.array((-2 * a, -2 * b, 1.0, a * a + b * b))
+        lim = r - max(_INSIDE_PX, _INSIDE_FRAC * r)
+        if lim <= 0:
             break
-        x, y = x[keep], y[keep]
-        fit = _kasa(x, y)
+        keep = q > lim * lim
+        n_keep = int(np.count_nonzero(keep))
+        if n_keep < need:
+            return None  # most of the outline is not on one circle: not a partly hidden ball
+        if n_keep == len(F):
+            break
+        F = F[keep]
+        fit = _kasa_sums(F.T @ F)
+        q = None
     if fit is None:
         return None
-    cx, cy, r = fit
-    rms = float(np.sqrt(np.mean((np.hypot(x - cx, y - cy) - r) ** 2)))
+    a, b, r = fit
+    if q is None:
+        q = F @ np.array((-2 * a, -2 * b, 1.0, a * a + b * b))
+    # sum((d - r)^2) = sum(d^2) - 2 r sum(d) + n r^2, with d^2 = q
+    sd = float(np.sqrt(np.maximum(q, 0.0)).sum())
+    n = len(q)
+    rms = math.sqrt(max(float(q.sum()) - 2 * r * sd + n * r * r, 0.0) / n)
     if rms > _MAX_RMS_PX:
         return None
     if r_prior is not None and abs(r - r_prior) > 0.25 * r_prior:
         return None
-    return cx, cy, r
+    return float(o[0] + a), float(o[1] + b), r

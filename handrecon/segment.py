@@ -63,7 +63,9 @@ def channel_luts(markers: list[MarkerColor], bits: list[int] | None = None) -> n
 def gate_bits(hsv: np.ndarray, lut: np.ndarray) -> np.ndarray:
     """(H, W, 3) HSV -> (H, W) uint8 bit set: bit k = marker k's hue, S and V gates all pass."""
     g = cv2.LUT(hsv, lut)
-    return cv2.bitwise_and(cv2.bitwise_and(g[:, :, 0], g[:, :, 1]), g[:, :, 2])
+    # numpy on the strided channel views: cv2 would first copy each channel (measured
+    # 10-35 % slower from 40 x 40 windows to whole 640 x 480 frames).
+    return g[:, :, 0] & g[:, :, 1] & g[:, :, 2]
 
 
 def marker_mask(bgr: np.ndarray, marker: MarkerColor) -> np.ndarray:
@@ -136,7 +138,8 @@ def ring_fraction(mask01: np.ndarray, uv, r: float, inner: float = 1.3, outer: f
     x1, y1 = int(min(W, uv[0] + outer * r + 1)), int(min(H, uv[1] + outer * r + 1))
     if x1 <= x0 or y1 <= y0:
         return 0.0
-    yy, xx = np.mgrid[y0:y1, x0:x1]
-    d = np.hypot(xx - uv[0], yy - uv[1])
-    ring = (d > inner * r) & (d <= outer * r)
+    # Squared distances on an open grid: no (h, w) coordinate arrays, no square roots.
+    d2 = (np.arange(x0, x1, dtype=np.float64)[None, :] - uv[0]) ** 2 \
+        + (np.arange(y0, y1, dtype=np.float64)[:, None] - uv[1]) ** 2
+    ring = (d2 > (inner * r) ** 2) & (d2 <= (outer * r) ** 2)
     return float(mask01[y0:y1, x0:x1][ring].mean()) if ring.any() else 0.0

@@ -14,14 +14,19 @@ Per view, every frame:
    final window.
 4. States: ``tracked`` (found this frame); ``predicted`` (not found: carried forward by a
    constant-velocity prediction, the search window growing each frame); ``lost`` after
-   ``lost_after`` missed frames (no value; a whole-image search every frame until found).
+   ``lost_after`` missed frames (no value; searched for every frame until found).
 
-Whole-image searches (the first frame, re-acquisition) look at connected blobs of each
-marker's cleaned mask and keep compact ones; which blob is the marker is decided with
-what is known: the marker's last position and the other markers (the hand is one compact
-group), the colour model's ``seed_uv``, the hand's start-pose layout, and in stereo
-(:class:`StereoMarkerTracker`) the epipolar agreement of the two views and a disparity
-consistent with the rest of the hand (background clutter is much further away).
+Searches beyond the windows (the first frame, re-acquisition) look at connected blobs of
+each marker's cleaned mask and keep compact ones. While any marker is held they cover only
+where a blob could be accepted (near the missing marker's last position and the hand, see
+:meth:`MultiMarkerTracker.search_region`); large areas are gated at half resolution first
+and only the patches of marker colour are searched at full resolution, which keeps a
+lost-marker frame within ~2x an ordinary one instead of 5-10x. Which blob is the marker
+is decided with what is known: the marker's last position and the other markers (the
+hand is one compact group), the colour model's ``seed_uv``, the hand's start-pose
+layout, and in stereo (:class:`StereoMarkerTracker`) the epipolar agreement of the two
+views and a disparity consistent with the rest of the hand (background clutter is much
+further away).
 """
 
 from __future__ import annotations
@@ -238,9 +243,10 @@ class MultiMarkerTracker:
         """
         h, w = mask.shape
         p = t.uv + t.vel - (x0, y0)
+        px, py = p.tolist()  # Python floats: numpy scalar arithmetic costs ~10x more
         r = t.radius * 1.6 + 1
-        wx0, wy0 = max(int(p[0] - r), 0), max(int(p[1] - r), 0)
-        wx1, wy1 = min(int(p[0] + r) + 2, w), min(int(p[1] + r) + 2, h)
+        wx0, wy0 = max(int(px - r), 0), max(int(py - r), 0)
+        wx1, wy1 = min(int(px + r) + 2, w), min(int(py + r) + 2, h)
         if wx1 - wx0 < 1 or wy1 - wy0 < 1:
             wx0, wy0, wx1, wy1 = 0, 0, w, h
         try:
@@ -286,10 +292,10 @@ class MultiMarkerTracker:
         if kern is not None:
             sel8 = cv2.bitwise_and(cv2.dilate(sel8, _KERNELS[3]), full)
             area = float(cv2.countNonZero(sel8))
-        S = hsv[cy0:cy1, cx0:cx1, 1]
+        S = np.ascontiguousarray(hsv[cy0:cy1, cx0:cx1, 1])  # one copy, not one per cv2 call
         ref = cv2.mean(S, sel8)[0]  # the blob's typical saturation
         wimg = cv2.bitwise_and(cv2.LUT(S, self._weight_lut(t.name, ref)), sel8)
-        bx, by, bw, bh = stats[best, :4]
+        bx, by, bw, bh = stats[best, :4].tolist()
         bx, by = bx + cx0, by + cy0  # in crop coordinates
         H_img, W_img = self._size
         at_edge = ((bx == 0 and x0 > 0) or (by == 0 and y0 > 0)
@@ -388,18 +394,55 @@ class MultiMarkerTracker:
         """Markers lost, or predicted (missed at least one frame): search beyond the window."""
         return [n for n, t in self.tracks.items() if t.state == "lost" or t.missing >= 1]
 
-    def search_region(self, bgr: np.ndarray, names: list[str]) -> tuple[int, int, int, int] | None:
-        """None (whole image) if any of ``names`` is lost, else the outer rectangle grown 50 %."""
-        if any(self.tracks[n].state == "lost" for n in names) or self.outer is None:
-            return None
+    def search_region(self, bgr: np.ndarray, names: list[str],
+                      margin: float = 0.0) -> tuple[int, int, int, int] | None:
+        """Where to look for ``names``: (x, y, w, h), or None for the whole image.
+
+        Only where :func:`choose_mono` could accept a blob: within its ``near`` radius of
+        each marker's last tracked position (growing with the frames since it was seen) and
+        within ``reach`` of the hand, the union over ``names``; for markers only predicted
+        (no marker lost) also within the outer rectangle grown 50 %. Boxes are grown by a
+        few marker radii so blobs near the edge keep their shape, and by ``margin`` px (the
+        stereo tracker's disparity allowance). Blobs further away are never chosen, so a
+        whole-image search (9-16 ms at 640x480, against well under 1 ms for a box around
+        one marker) buys nothing. With no marker held: the whole image.
+        """
         H, W = bgr.shape[:2]
-        x, y, w, h = self.outer
-        x0, y0, x1, y1 = _clip_box(x - w / 4, y - h / 4, x + w * 1.25, y + h * 1.25, W, H)
+        known = self.known()
+        if not known or self.outer is None:
+            return None
+        r = float(np.median([self.tracks[n].radius for n in known]))
+        P = np.array(list(known.values()))
+        centre = P.mean(axis=0)
+        spread = float(np.max(np.hypot(*(P - centre).T)))
+        pad = 3 * r + 4 + margin
+        reach = max(1.6 * spread, 14 * r) + pad
+        hand = (centre[0] - reach, centre[1] - reach, centre[0] + reach + 1, centre[1] + reach + 1)
+        box = None
+        for n in names:
+            t = self.tracks[n]
+            age = self.frame - t.seen_frame
+            if t.last_seen is None or age > 30:
+                box = hand
+                break
+            e = r * (5 + 2.0 * age) + pad
+            b = (t.last_seen[0] - e, t.last_seen[1] - e, t.last_seen[0] + e + 1, t.last_seen[1] + e + 1)
+            box = b if box is None else (min(box[0], b[0]), min(box[1], b[1]), max(box[2], b[2]), max(box[3], b[3]))
+        lim = hand
+        if not any(self.tracks[n].state == "lost" for n in names):
+            x, y, w, h = self.outer
+            lim = (max(hand[0], x - w / 4), max(hand[1], y - h / 4),
+                   min(hand[2], x + w * 1.25), min(hand[3], y + h * 1.25))
+        x0, y0, x1, y1 = _clip_box(max(box[0], lim[0]), max(box[1], lim[1]),
+                                   min(box[2], lim[2]), min(box[3], lim[3]), W, H)
+        if x1 - x0 < 2 or y1 - y0 < 2:
+            return (0, 0, 0, 0)
         return (x0, y0, x1 - x0, y1 - y0)
 
-    def candidates(self, bgr: np.ndarray, names: list[str]) -> dict[str, list[Candidate]]:
+    def candidates(self, bgr: np.ndarray, names: list[str],
+                   margin: float = 0.0) -> dict[str, list[Candidate]]:
         """Compact blobs of each named marker's cleaned mask (see :meth:`search_region`)."""
-        region = self.search_region(bgr, names)
+        region = self.search_region(bgr, names, margin)
         if region is None:
             self.full_searches += 1
         return find_candidates(bgr, self.model, names, self.lut, self.cfg, region)
@@ -426,33 +469,66 @@ class MultiMarkerTracker:
         return {n: t.uv for n, t in self.tracks.items() if t.state != "lost"}
 
 
+_COARSE_MIN_AREA = 140 * 140  # px: smaller boxes are searched at full resolution at once
+_COARSE_MAX_BOXES = 24  # more colour patches than this: one full-resolution pass is cheaper
+
+
 def find_candidates(bgr: np.ndarray, model: ColorModel, names: list[str], lut: np.ndarray | None = None,
                     cfg: TrackerConfig | None = None,
-                    region: tuple[int, int, int, int] | None = None) -> dict[str, list[Candidate]]:
+                    region: tuple[int, int, int, int] | None = None,
+                    kernel_size: int | None = None, coarse: bool = True) -> dict[str, list[Candidate]]:
     """Compact blobs per marker name in the whole image or ``region`` (x, y, w, h);
-    largest first, at most 3 * max_candidates, with their skin surround."""
+    largest first, at most 3 * max_candidates, with their skin surround.
+
+    Large areas are first gated at half resolution (a quarter of the HSV conversion and
+    look-up work, the expensive part of a whole-image search) only to find where any of
+    the markers' colours are; each such patch, grown a few pixels, is then searched at
+    full resolution, so every candidate is measured exactly as a full-resolution search
+    would (a blob's pixels all lie inside its patch)."""
     cfg = cfg or TrackerConfig()
+    lut = channel_luts([model[n] for n in model.names()]) if lut is None else lut
+    if coarse:
+        rx, ry, rw, rh = region if region is not None else (0, 0, bgr.shape[1], bgr.shape[0])
+        if rw * rh >= _COARSE_MIN_AREA:
+            k = kernel_size or (5 if bgr.shape[1] >= 480 else 3)
+            boxes = _colour_patches(bgr[ry:ry + rh, rx:rx + rw], model, names, lut, pad=k + 3)
+            if boxes is not None:
+                merged: dict[str, list[Candidate]] = {n: [] for n in names}
+                for bx, by, bw, bh in boxes:
+                    part = find_candidates(bgr, model, names, lut, cfg, (rx + bx, ry + by, bw, bh), k, False)
+                    for n, cs in part.items():
+                        merged[n].extend(cs)
+                for n in names:
+                    merged[n].sort(key=lambda c: -c.area)
+                    del merged[n][3 * cfg.max_candidates:]
+                return merged
+    if kernel_size is None:
+        # The opening's size follows the camera's resolution, not the searched box's.
+        kernel_size = 5 if bgr.shape[1] >= 480 else 3
     if region is not None:
         rx, ry, rw, rh = region
-        out = find_candidates(bgr[ry:ry + rh, rx:rx + rw], model, names, lut, cfg)
+        if rw < 2 or rh < 2:
+            return {n: [] for n in names}
+        out = find_candidates(bgr[ry:ry + rh, rx:rx + rw], model, names, lut, cfg, None, kernel_size, False)
         for cs in out.values():
             for c in cs:
                 c.uv = c.uv + (rx, ry)
                 c.bbox = (c.bbox[0] + rx, c.bbox[1] + ry, c.bbox[2], c.bbox[3])
         return out
     all_names = model.names()
-    lut = channel_luts([model[n] for n in all_names]) if lut is None else lut
     hsv = cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)
     bits = gate_bits(hsv, lut)
-    skin = skin_mask(hsv)
     want = 0
     for n in names:
         want |= 1 << all_names.index(n)
     bits &= np.uint8(want)
-    clean = forward_neighbour_filter(bits, cfg.min_extent)
+    k = kernel_size
+    # The opening below keeps only pixels covered by a whole k x k disc of accepted pixels,
+    # and every pixel of such a disc lies on a forward run of extent >= 2: for L <= 2 the
+    # neighbour search would remove nothing the opening keeps (exactly), so skip it.
+    clean = forward_neighbour_filter(bits, cfg.min_extent) if cfg.min_extent > 2 else bits
     out: dict[str, list[Candidate]] = {}
-    k = 5 if bgr.shape[1] >= 480 else 3
-    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+    kernel = _KERNELS[k]
     for n in names:
         mask = cv2.compare(clean & np.uint8(1 << all_names.index(n)), 0, cv2.CMP_GT)
         # Opening cuts thin look-alikes (stripes, cables) that touch a marker and would
@@ -460,14 +536,78 @@ def find_candidates(bgr: np.ndarray, model: ColorModel, names: list[str], lut: n
         mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, kernel)
         cs = blobs(mask, 3 * cfg.max_candidates, min_area=max(8, 2 * cfg.min_pixels))
         for c in cs:
-            c.skin = ring_fraction(skin, c.uv, c.radius)
+            c.skin = _skin_around(hsv, c.uv, c.radius)
         out[n] = cs
     return out
 
 
+def _colour_patches(bgr: np.ndarray, model: ColorModel, names: list[str], lut: np.ndarray,
+                    pad: int) -> list[tuple[int, int, int, int]] | None:
+    """Disjoint boxes (x, y, w, h) in ``bgr``'s pixels around every patch of the named
+    markers' colours, from a half-resolution gate; None when there are too many patches.
+
+    The half-resolution gate is dilated before labelling so that nearby samples of one
+    patch join; ``pad`` (px) covers the unsampled rows and columns at its edge.
+    """
+    H, W = bgr.shape[:2]
+    # Every other pixel, not an average: the sampled pixels gate exactly as at full
+    # resolution (no colours blended with the background), and a marker disc that
+    # survives the later opening always contains some of them.
+    small = cv2.resize(bgr, ((W + 1) // 2, (H + 1) // 2), interpolation=cv2.INTER_NEAREST)
+    all_names = model.names()
+    want = 0
+    for n in names:
+        want |= 1 << all_names.index(n)
+    g = gate_bits(cv2.cvtColor(small, cv2.COLOR_BGR2HSV), lut)
+    m = cv2.compare(g & np.uint8(want), 0, cv2.CMP_GT)
+    m = cv2.dilate(m, _KERNELS[3])
+    n, _, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
+    boxes = []
+    for i in range(1, n):
+        x, y, w, h, a = stats[i]
+        if a < 9:  # 3 x 3 after the dilation: not even one half-resolution pixel inside
+            continue
+        boxes.append([max(0, 2 * x - pad), max(0, 2 * y - pad), min(W, 2 * (x + w) + pad), min(H, 2 * (y + h) + pad)])
+    # Overlapping boxes are merged so that no blob is found twice (or cut in two).
+    changed = True
+    while changed and len(boxes) > 1:
+        changed = False
+        out = []
+        for b in boxes:
+            for o in out:
+                if b[0] < o[2] and o[0] < b[2] and b[1] < o[3] and o[1] < b[3]:
+                    o[0], o[1], o[2], o[3] = min(o[0], b[0]), min(o[1], b[1]), max(o[2], b[2]), max(o[3], b[3])
+                    changed = True
+                    break
+            else:
+                out.append(b)
+        boxes = out
+    if len(boxes) > _COARSE_MAX_BOXES:
+        return None
+    return [(x0, y0, x1 - x0, y1 - y0) for x0, y0, x1, y1 in boxes]
+
+
+def _skin_around(hsv: np.ndarray, uv, r: float, outer: float = 2.6) -> float:
+    """:func:`segment.ring_fraction` of the skin mask around uv, computing skin only in the
+    ring's box (a whole-image skin mask costs ~1 ms at 640x480)."""
+    H, W = hsv.shape[:2]
+    x0, y0 = int(max(0, uv[0] - outer * r)), int(max(0, uv[1] - outer * r))
+    x1, y1 = int(min(W, uv[0] + outer * r + 1)), int(min(H, uv[1] + outer * r + 1))
+    if x1 <= x0 or y1 <= y0:
+        return 0.0
+    return ring_fraction(skin_mask(hsv[y0:y1, x0:x1]), (uv[0] - x0, uv[1] - y0), r, outer=outer)
+
+
 def blobs(mask: np.ndarray, max_n: int = 4, min_area: int = 8) -> list[Candidate]:
     """Compact connected blobs of a 0/255 mask: fill >= 0.45 of the box, aspect <= 2.2."""
-    n, _, stats, cents = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    # Label only the box holding the mask's pixels: labelling costs per pixel of the image.
+    bx, by, bw, bh = cv2.boundingRect(mask)
+    if bw == 0 or bh == 0:
+        return []
+    n, _, stats, cents = cv2.connectedComponentsWithStats(mask[by:by + bh, bx:bx + bw], connectivity=8)
+    stats[:, 0] += bx
+    stats[:, 1] += by
+    cents = cents + (bx, by)
     cands = []
     for i in range(1, n):
         x, y, w, h, a = stats[i]
@@ -661,10 +801,13 @@ def depth_consistent(disparity: np.ndarray, ok: np.ndarray, spread: float) -> np
     idx = np.nonzero(ok)[0]
     if len(idx) < 3:
         return good
-    for k in idx:
-        others = disparity[[j for j in idx if j != k]]
-        med = float(np.median(others))
-        if abs(disparity[k] - med) > spread * abs(med):
+    vals = [float(disparity[k]) for k in idx]
+    for i, k in enumerate(idx):
+        # Median of a handful of floats in plain Python: np.median costs ~50 us a call.
+        o = sorted(vals[:i] + vals[i + 1:])
+        m = len(o) // 2
+        med = o[m] if len(o) % 2 else 0.5 * (o[m - 1] + o[m])
+        if abs(vals[i] - med) > spread * abs(med):
             good[k] = False
     return good
 
@@ -754,10 +897,13 @@ class StereoMarkerTracker:
 
     def _acquire(self, left, right, lost_l, lost_r) -> None:
         L, R = self.left, self.right
-        cl = L.candidates(left, lost_l) if lost_l else {}
-        cr = R.candidates(right, lost_r) if lost_r else {}
         disp_known = self._disparities()
         dref = float(np.median(disp_known)) if disp_known else None
+        # A re-found pair's disparity may differ from the hand's by up to ~35 % (the depth
+        # test below): its blob may lie that much further from the hand in either view.
+        margin = 0.4 * abs(dref) if dref else 0.0
+        cl = L.candidates(left, lost_l, margin) if lost_l else {}
+        cr = R.candidates(right, lost_r, margin) if lost_r else {}
         tol = self.row_tol + 1.5
         sign = self.rect.max_disparity_sign()
 

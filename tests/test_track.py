@@ -142,3 +142,44 @@ def test_pair_far_from_the_hands_depth_is_rejected() -> None:
     assert depth_consistent(disp, ok, 0.35).tolist() == [True, True, True, False, True]
     # With fewer than two others to compare against, nothing is judged.
     assert depth_consistent(disp, np.array([1, 0, 0, 1, 0], bool), 0.35).all()
+
+
+def test_half_resolution_search_finds_what_the_full_search_finds() -> None:
+    """The coarse-to-fine search (half-resolution gate, then full-resolution patches) must
+    return the same blobs, with the same centroids, as one full-resolution pass, here on a
+    640x480 rendered frame with marker-coloured clutter."""
+    from handrecon.track import find_candidates
+
+    rig, frames = _sequence(2, "alt", 640, 1, marker_colored=6)
+    img = frames[0][1]
+    model = model_from_picks(img, {f: frames[0][3][f]["left"]["uv"] for f in FINGERS})
+    names = model.names()
+    fine = find_candidates(img, model, names, coarse=False)
+    fast = find_candidates(img, model, names, coarse=True)
+    for n in names:
+        assert len(fine[n]) > 0, n
+        a = sorted((tuple(np.round(c.uv, 6)), c.area) for c in fine[n])
+        b = sorted((tuple(np.round(c.uv, 6)), c.area) for c in fast[n])
+        assert a == b, n
+
+
+def test_lost_marker_is_searched_near_the_hand_not_everywhere() -> None:
+    """A marker lost while the others are held is re-found in a box around the hand (a
+    whole-image search costs 10x more), and a look-alike far from the hand is not taken."""
+    cfg = TrackerConfig(lost_after=2)
+    tr = MultiMarkerTracker(_model(), cfg)
+    far = [("ring", (300, 225))]
+    for _ in range(3):
+        tr.update(_draw(_layout(), extra=far))
+    for _ in range(4):
+        obs = tr.update(_draw(_layout(), hidden=("ring",), extra=far))
+    assert obs["ring"].state == "lost"
+    before = tr.full_searches
+    region = tr.search_region(np.zeros((240, 320, 3), np.uint8), ["ring"])
+    assert region is not None
+    x, y, w, h = region
+    assert not (x <= 300 <= x + w and y <= 225 <= y + h)  # the far look-alike is outside
+    obs = tr.update(_draw(_layout(), extra=far))
+    assert obs["ring"].state == "tracked"
+    assert np.linalg.norm(np.array(obs["ring"].uv) - _layout()["ring"]) < 0.5
+    assert tr.full_searches == before
