@@ -97,11 +97,17 @@ def _full_loop(session: Path, calib, colors, hand, n: int, render: bool):
             scene.close()
     ms = {key: 1000 * float(np.mean(v)) if v else 0.0 for key, v in sums.items()}
     ms["after decode"] = ms["markers"] + ms["3d"] + ms["ik"]
+    after = np.add(np.add(sums["markers"], sums["3d"]), sums["ik"]) if sums["ik"] else np.zeros(1)
+    ms["after decode, median"] = 1000 * float(np.median(after))
+    ms["after decode, p95"] = 1000 * float(np.percentile(after, 95))
     ms["pairs/s"] = 1.0 / float(np.mean(total)) if total else 0.0
     return ms, ""
 
 
 def bench_command(frames: int = 120, out_dir: Path = Path("bench_out")) -> None:
+    import cv2
+
+    cv2.setNumThreads(1)  # as `run` does: the per-marker windows are too small to share
     spec = SessionSpec(n_frames=max(30, int(frames)), board_pairs=12)
     session = ensure_session(Path(out_dir) / "session", spec)
     bar = Progress("bench", total=5)
@@ -121,8 +127,9 @@ def bench_command(frames: int = 120, out_dir: Path = Path("bench_out")) -> None:
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     w, h = calib.size
     print(f"\nsynthetic session: {spec.n_frames} pairs at {w}x{h}, MJPG AVI ({session})")
-    print(f"{'stage':<22}{'no render':>12}{'with render':>14}   (ms per pair)")
-    keys = ["decode", "markers", "3d", "ik", "after decode", "render"]
+    print(f"{'stage':<22}{'no render':>12}{'with render':>14}   (ms per pair, means unless noted)")
+    keys = ["decode", "markers", "3d", "ik", "after decode", "after decode, median",
+            "after decode, p95", "render"]
     for key in keys:
         a = plain.get(key, 0.0)
         b = rendered.get(key, 0.0) if rendered else float("nan")

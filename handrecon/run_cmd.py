@@ -8,6 +8,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from . import FINGERS
@@ -118,6 +119,10 @@ def run_loop(left: str, right: str, calib: Path, colors: Path, hand: Path,
     closing every output (the points file then ends at the last processed pair)."""
     colour_model = load_colors(colors)
     hand_model = load_hand_model(hand)
+    # The per-marker work is on windows of a few dozen pixels, where OpenCV's thread pool
+    # costs more than it saves (3-10 % slower with 2 threads); the second core is left to
+    # the decoder and the render thread.
+    cv2.setNumThreads(1)
     result = RunResult()
     stereo = open_stereo(left, right)
     worker = last = writer = None
