@@ -59,6 +59,25 @@ class Rectifier:
         """(N, 2) raw right pixels -> (N, 2) rectified right pixels."""
         return self._rect(uv, self.K2, self.D2, self.R2, self.P2)
 
+    def _raw(self, uv: np.ndarray, K, D, R, P) -> np.ndarray:
+        uv = np.asarray(uv, np.float64).reshape(-1, 2)
+        if len(uv) == 0:
+            return np.zeros((0, 2))
+        # Rectified pixel -> ray in the rectified camera (P's left 3x3 is the new camera
+        # matrix) -> ray in the raw camera (R maps raw to rectified) -> distorted pixel.
+        rays = np.linalg.solve(P[:, :3], np.column_stack([uv, np.ones(len(uv))]).T).T
+        rays = rays @ R  # (R^T ray^T)^T
+        pts, _ = cv2.projectPoints(rays.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), K, D)
+        return pts.reshape(-1, 2)
+
+    def raw_left(self, uv: np.ndarray) -> np.ndarray:
+        """(N, 2) rectified left pixels -> (N, 2) raw left pixels (inverse of :meth:`left`)."""
+        return self._raw(uv, self.K1, self.D1, self.R1, self.P1)
+
+    def raw_right(self, uv: np.ndarray) -> np.ndarray:
+        """(N, 2) rectified right pixels -> (N, 2) raw right pixels (inverse of :meth:`right`)."""
+        return self._raw(uv, self.K2, self.D2, self.R2, self.P2)
+
     def max_disparity_sign(self) -> float:
         """+1 when left x - right x is positive for points in front (horizontal rigs: yes)."""
         return 1.0 if self.P2[0, 3] <= 0 else -1.0

@@ -17,16 +17,19 @@ Per view, every frame:
    ``lost_after`` missed frames (no value; searched for every frame until found).
 
 Searches beyond the windows (the first frame, re-acquisition) look at connected blobs of
-each marker's cleaned mask and keep compact ones. While any marker is held they cover only
-where a blob could be accepted (near the missing marker's last position and the hand, see
-:meth:`MultiMarkerTracker.search_region`); large areas are gated at half resolution first
-and only the patches of marker colour are searched at full resolution, which keeps a
-lost-marker frame within ~2x an ordinary one instead of 5-10x. Which blob is the marker
-is decided with what is known: the marker's last position and the other markers (the
-hand is one compact group), the colour model's ``seed_uv``, the hand's start-pose
-layout, and in stereo (:class:`StereoMarkerTracker`) the epipolar agreement of the two
-views and a disparity consistent with the rest of the hand (background clutter is much
-further away).
+each marker's cleaned mask and keep compact ones; inside elongated blobs (a marker touched
+by a same-coloured stripe) they take the marker-sized discs at distance-transform peaks.
+While any marker is held they cover only where a blob could be accepted (near the
+missing marker's last position and the hand, see :meth:`MultiMarkerTracker.search_region`);
+large areas are gated at half resolution first and only the patches of marker colour are
+searched at full resolution, which keeps a lost-marker frame within ~2x an ordinary one
+instead of 5-10x. Which blob is the marker is decided with what is known: the marker's
+last position and the other markers (the hand is one compact group), the colour model's
+``seed_uv``, the hand's start-pose layout, and in stereo (:class:`StereoMarkerTracker`)
+the epipolar agreement of the two views and a disparity consistent with the rest of the
+hand (background clutter is much further away). A marker that runs into a same-coloured
+look-alike in one view while the other view tracks it is looked for on the partner's
+epipolar row at its last disparity (:meth:`StereoMarkerTracker._recover_merged`).
 """
 
 from __future__ import annotations
@@ -108,6 +111,9 @@ class _Track:
     r_fit: float | None = None  # marker radius px from recent circle fits
     fit_misses: int = 0
     seen_frame: int = -10**9  # tracker frame count when last tracked
+    merged: bool = False  # this frame's blob ran into a look-alike of its colour
+    jump: float = 1.0  # this frame's blob area / the running area before it
+    area_prev: float = 0.0  # the running area before this frame's update
 
     @property
     def radius(self) -> float:
@@ -356,6 +362,9 @@ class MultiMarkerTracker:
 
     def _advance(self, t: _Track, found, box) -> None:
         a = self.cfg.velocity_alpha
+        t.area_prev = t.area
+        t.jump = found[1] / t.area if found is not None and t.area > 0 else 1.0
+        t.merged = found is not None and bool(found[3])
         if found is not None and found[3]:  # merged with a look-alike: estimate, not a fix
             t.missing += 1
             t.window = found[2]
@@ -460,6 +469,7 @@ class MultiMarkerTracker:
             t.area = float(c.area)
             t.state, t.missing = "tracked", 0
             t.window = tuple(int(v) for v in c.bbox)
+            t.merged, t.jump, t.area_prev = False, 1.0, t.area
 
     def force_lost(self, name: str) -> None:
         t = self.tracks[name]
@@ -534,7 +544,8 @@ def find_candidates(bgr: np.ndarray, model: ColorModel, names: list[str], lut: n
         # Opening cuts thin look-alikes (stripes, cables) that touch a marker and would
         # make its blob elongated; marker discs are many times wider than the kernel.
         mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, kernel)
-        cs = blobs(mask, 3 * cfg.max_candidates, min_area=max(8, 2 * cfg.min_pixels))
+        cs = blobs(mask, 3 * cfg.max_candidates, min_area=max(8, 2 * cfg.min_pixels),
+                   min_disc_r=max(3.0, 0.9 * k))
         for c in cs:
             c.skin = _skin_around(hsv, c.uv, c.radius)
         out[n] = cs
@@ -598,26 +609,72 @@ def _skin_around(hsv: np.ndarray, uv, r: float, outer: float = 2.6) -> float:
     return ring_fraction(skin_mask(hsv[y0:y1, x0:x1]), (uv[0] - x0, uv[1] - y0), r, outer=outer)
 
 
-def blobs(mask: np.ndarray, max_n: int = 4, min_area: int = 8) -> list[Candidate]:
-    """Compact connected blobs of a 0/255 mask: fill >= 0.45 of the box, aspect <= 2.2."""
+def blobs(mask: np.ndarray, max_n: int = 4, min_area: int = 8, min_disc_r: float = 3.5) -> list[Candidate]:
+    """Marker-like blobs of a 0/255 mask: compact connected blobs (fill >= 0.45 of the box,
+    aspect <= 2.2) as they are, and marker-sized discs inside the others (see
+    :func:`_discs_in_blob`): a marker touched by a same-coloured stripe or cable makes one
+    elongated blob whose marker part is still a disc. ``min_disc_r`` (px): the smallest
+    inscribed radius taken as a disc (a stripe the opening let through is thinner)."""
     # Label only the box holding the mask's pixels: labelling costs per pixel of the image.
     bx, by, bw, bh = cv2.boundingRect(mask)
     if bw == 0 or bh == 0:
         return []
-    n, _, stats, cents = cv2.connectedComponentsWithStats(mask[by:by + bh, bx:bx + bw], connectivity=8)
-    stats[:, 0] += bx
-    stats[:, 1] += by
-    cents = cents + (bx, by)
+    n, lab, stats, cents = cv2.connectedComponentsWithStats(mask[by:by + bh, bx:bx + bw], connectivity=8)
     cands = []
     for i in range(1, n):
-        x, y, w, h, a = stats[i]
+        x, y, w, h, a = stats[i].tolist()
         if a < min_area:
             continue
         if a < 0.45 * w * h or max(w, h) > 2.2 * min(w, h):
+            if a >= math.pi * min_disc_r ** 2:
+                cands.extend(_discs_in_blob(lab[y:y + h, x:x + w] == i, bx + x, by + y, min_disc_r, min_area))
             continue
-        cands.append(Candidate(np.array(cents[i], float), float(a), (int(x), int(y), int(w), int(h))))
+        cands.append(Candidate(np.array(cents[i], float) + (bx, by), float(a), (bx + x, by + y, w, h)))
     cands.sort(key=lambda c: -c.area)
     return cands[:max_n]
+
+
+def _discs_in_blob(blob: np.ndarray, x0: int, y0: int, min_r: float, min_area: int,
+                   max_discs: int = 2) -> list[Candidate]:
+    """Marker-sized discs inside one non-compact blob ((h, w) bool crop at x0, y0 px).
+
+    Peaks of the distance transform are the centres of the largest inscribed discs: a
+    3-5 px stripe peaks at ~2 px, a marker disc at its radius. Around a peak of inscribed
+    radius r the candidate is the blob's pixels within 1.4 (r + 0.5) (centroid and area)
+    after an opening with a disc of diameter ~1.6 r, which removes the stripe's stub and
+    keeps the marker's outline; the peak is kept only when the blob's pixels fill little
+    of a ring at 1.6-2.0 (r + 0.5) around it (a disc with thin appendages, not a corner
+    of a large same-coloured area).
+    """
+    m = np.zeros((blob.shape[0] + 2, blob.shape[1] + 2), np.uint8)
+    m[1:-1, 1:-1] = blob
+    dt = cv2.distanceTransform(m, cv2.DIST_L2, 5)
+    H, W = m.shape
+    yy, xx = np.mgrid[0:H, 0:W]
+    out = []
+    opened = None
+    for _ in range(max_discs):
+        _, val, _, (px, py) = cv2.minMaxLoc(dt)
+        if val < min_r:
+            break
+        r = val + 0.5
+        if opened is None:
+            ks = 2 * int(0.8 * r) + 1
+            opened = cv2.morphologyEx(m, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (ks, ks)))
+        d2 = (xx - px) ** 2 + (yy - py) ** 2
+        dt[d2 <= (2.0 * r) ** 2] = 0  # the next peak must be another disc
+        ring = (d2 >= (1.6 * r) ** 2) & (d2 <= (2.0 * r) ** 2)
+        if ring.any() and float(m[ring].mean()) > 0.3:
+            continue
+        disc = (d2 <= (1.4 * r) ** 2) & (opened > 0)
+        a = int(disc.sum())
+        if a < min_area:
+            continue
+        cy, cx = np.nonzero(disc)
+        uv = np.array([cx.mean() - 1 + x0, cy.mean() - 1 + y0])
+        bx0, by0 = int(cx.min()) - 1 + x0, int(cy.min()) - 1 + y0
+        out.append(Candidate(uv, float(a), (bx0, by0, int(cx.max() - cx.min()) + 1, int(cy.max() - cy.min()) + 1)))
+    return out
 
 
 # --------------------------------------------------------------------------- choosing
@@ -832,6 +889,9 @@ class StereoMarkerTracker:
         self.max_fail = max_epipolar_fail
         self.fail = {n: 0 for n in model.names()}
         self.names = model.names()
+        # last good pair: (l - r) rectified x px, frame, frames tracked in a row up to it
+        self._disp: dict[str, tuple[float, int, int]] = {}
+        self.recovered = 0  # marker-views recovered from a look-alike by the partner view
 
     def update(self, left: np.ndarray, right: np.ndarray) -> dict[str, StereoMarker]:
         from .stereo_match import rectify_pairs
@@ -853,6 +913,7 @@ class StereoMarkerTracker:
             for tr_, c in ((L, cl), (R, cr)):
                 if c is not None:
                     tr_.finish(c, forward_neighbour_filter(c[1], tr_.cfg.min_extent) if c[1] is not None else None)
+        self._recover_merged(left, right)
         lost_l = L.needing_search()
         lost_r = R.needing_search()
         if lost_l or lost_r:
@@ -863,6 +924,11 @@ class StereoMarkerTracker:
         ur = np.array([orr[n].uv if orr[n].uv is not None else nan for n in self.names], float)
         lr, rr, ok = rectify_pairs(ul, ur, self.rect, self.row_tol)
         ok = ok & depth_consistent(lr[:, 0] - rr[:, 0], ok, self.max_disparity_spread)
+        for k, n in enumerate(self.names):
+            if ok[k] and ol[n].state == "tracked" and orr[n].state == "tracked":
+                prev = self._disp.get(n)
+                streak = prev[2] + 1 if prev is not None and prev[1] == L.frame - 1 else 1
+                self._disp[n] = (float(lr[k, 0] - rr[k, 0]), L.frame, streak)
         out = {}
         for k, n in enumerate(self.names):
             a, b = ol[n], orr[n]
@@ -883,6 +949,105 @@ class StereoMarkerTracker:
                                   tuple(map(float, rr[k])) if has else None,
                                   float(abs(lr[k, 1] - rr[k, 1])) if has else None, bool(ok[k]), state)
         return out
+
+    def _recover_merged(self, left: np.ndarray, right: np.ndarray) -> None:
+        """A marker that ran into a same-coloured look-alike in one view while the other
+        view tracks it cleanly: look for it where the partner says it is.
+
+        The suspect view: CAMSHIFT flagged it merged, or the pair fails the row test / its
+        disparity jumped while that view's blob grew >= 35 % or changed more than the
+        partner's (CAMSHIFT drifted onto the look-alike, or onto a piece of it). Its
+        position is predicted on the partner's rectified row at the marker's last good
+        disparity (last frame's, of a pair tracked >= 3 frames in a row), mapped back to
+        raw pixels, and refined by mean shift of a marker-sized disc on the colour mask,
+        kept on that row. It is made tracked only when the disc is mostly marker colour and
+        the disparity moved at most ~1.5 % from the last frame's and agrees with the rest
+        of the hand; else it stays as CAMSHIFT left it (predicted when merged, and searched
+        for as usual).
+        """
+        L, R = self.left, self.right
+        for n in self.names:
+            last = self._disp.get(n)
+            # Only a fresh disparity of a pair held for a while predicts well (a marker just
+            # out of an occlusion grows in both views and may sit at a new depth).
+            if last is None or L.frame - last[1] > 1 or last[2] < 3:
+                continue
+            a, b = L.tracks[n], R.tracks[n]
+            if a.uv is None or b.uv is None or a.state == "lost" or b.state == "lost":
+                continue
+            ja, jb = abs(math.log(max(a.jump, 1e-3))), abs(math.log(max(b.jump, 1e-3)))
+            if not (a.merged or b.merged or max(ja, jb) > 0.1):
+                continue  # cheap: nothing changed in either view
+            dl = last[0]
+            lrow, rrow = self.rect.left(a.uv)[0], self.rect.right(b.uv)[0]
+            d = float(lrow[0] - rrow[0])
+            bad = (abs(float(lrow[1] - rrow[1])) > self.row_tol or abs(d - dl) > max(3.0, 0.06 * abs(dl)))
+            for V, P, is_left, jv, jp, prect in ((L, R, True, ja, jb, rrow), (R, L, False, jb, ja, lrow)):
+                tv, tp = V.tracks[n], P.tracks[n]
+                if tp.state != "tracked" or tp.merged or tp.jump > 1.6 or tv.area_prev <= 0:
+                    continue
+                # CAMSHIFT's pair still agrees (rows, disparity): nothing to fix, even when
+                # the blob grew (a marker coming out from behind a finger grows too).
+                grew = bad and (tv.jump >= 1.35 or jv > jp + 0.1)
+                if not (tv.merged or (tv.state == "tracked" and grew)):
+                    continue
+                uv = self._search_on_row(V, n, left if is_left else right, prect, dl, is_left)
+                if uv is not None:
+                    tv.uv, tv.last_seen = uv, uv.copy()
+                    tv.state, tv.missing, tv.seen_frame = "tracked", 0, V.frame
+                    tv.area = tv.area_prev  # the look-alike's pixels are not the marker's
+                    self.recovered += 1
+                break
+
+    def _search_on_row(self, V: MultiMarkerTracker, n: str, bgr: np.ndarray, pr: np.ndarray,
+                       dl: float, is_left: bool) -> np.ndarray | None:
+        """Mean shift of a marker-sized disc on marker ``n``'s colour mask in view ``V``
+        (raw (H, W, 3) ``bgr``) from the partner's rectified point ``pr`` (2,) shifted by
+        the disparity ``dl`` (l - r, rectified px), each step put back on the partner's
+        row. Returns the raw pixel (2,) or None when the result fails the checks."""
+        rect = self.rect
+        to_rect = rect.left if is_left else rect.right
+        to_raw = rect.raw_left if is_left else rect.raw_right
+        row = float(pr[1])
+        x = float(pr[0] + dl) if is_left else float(pr[0] - dl)
+        c = to_raw(np.array([[x, row]]))[0]
+        t = V.tracks[n]
+        r = max(2.0, math.sqrt(t.area_prev / math.pi))
+        H, W = bgr.shape[:2]
+        half = 2.5 * r + 3
+        x0, y0, x1, y1 = _clip_box(c[0] - half, c[1] - half, c[0] + half + 1, c[1] + half + 1, W, H)
+        if x1 - x0 < 4 or y1 - y0 < 4:
+            return None
+        hsv = cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2HSV)
+        m = ((gate_bits(hsv, V.lut) >> t.bit) & 1).astype(np.float32)
+        yy, xx = np.mgrid[y0:y1, x0:x1].astype(np.float32)
+        # A disc a little smaller than the marker: centred on the marker it holds only
+        # marker pixels, so the look-alike behind it pulls only once the disc is off-centre.
+        rd = 0.9 * r
+        for _ in range(4):
+            w = m * (((xx - c[0]) ** 2 + (yy - c[1]) ** 2) <= rd * rd)
+            s = float(w.sum())
+            if s <= 0:
+                return None
+            cr = to_rect(np.array([float((w * xx).sum()) / s, float((w * yy).sum()) / s]))[0]
+            c_new = to_raw(np.array([[cr[0], row]]))[0]
+            moved = float(np.hypot(*(c_new - c)))
+            c = c_new
+            if moved < 0.1:
+                break
+        disc = ((xx - c[0]) ** 2 + (yy - c[1]) ** 2) <= rd * rd
+        if not disc.any() or float(m[disc].mean()) < 0.6:
+            return None
+        cr = to_rect(c)[0]
+        dnew = float(cr[0] - pr[0]) if is_left else float(pr[0] - cr[0])
+        if abs(dnew - dl) > max(1.0, 0.015 * abs(dl)):
+            return None
+        others = [v[0] for m_, v in self._disp.items() if m_ != n and V.frame - v[1] <= 1]
+        if len(others) >= 2:
+            med = float(np.median(others))
+            if abs(dnew - med) > self.max_disparity_spread * abs(med):
+                return None
+        return c
 
     def _disparities(self) -> list[float]:
         """Disparities of markers known in both views (rectified px)."""
@@ -924,11 +1089,18 @@ class StereoMarkerTracker:
         def dcost(d: float) -> float:
             return 3.0 * abs(math.log(d / dref)) if dref else 0.0
 
+        def not_merged(partner: MultiMarkerTracker, n: str, cs: list[Candidate]) -> list[Candidate]:
+            # CAMSHIFT's merged test against the marker's size in the view that holds it
+            # (both views see it at about one size): a blob this much bigger is the marker
+            # run into a look-alike, not a position.
+            a = partner.tracks[n].area
+            return [c for c in cs if a <= 0 or c.area <= max(1.8 * a, a + 25)]
+
         # One view still has the marker: take the other view's blob on its epipolar row.
         for n in only_l:
             okr = self.rect.right(R.tracks[n].uv)[0]
             best, bc = None, np.inf
-            for c in cl.get(n, []):
+            for c in not_merged(R, n, cl.get(n, [])):
                 lr_ = self.rect.left(c.uv)[0]
                 d = float(lr_[0] - okr[0]) * sign
                 if abs(lr_[1] - okr[1]) <= tol and d > 0 and dcost(d) < bc:
@@ -937,7 +1109,7 @@ class StereoMarkerTracker:
         for n in only_r:
             okl = self.rect.left(L.tracks[n].uv)[0]
             best, bc = None, np.inf
-            for c in cr.get(n, []):
+            for c in not_merged(L, n, cr.get(n, [])):
                 rr_ = self.rect.right(c.uv)[0]
                 d = float(okl[0] - rr_[0]) * sign
                 if abs(okl[1] - rr_[1]) <= tol and d > 0 and dcost(d) < bc:

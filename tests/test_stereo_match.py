@@ -75,3 +75,21 @@ def test_segment_raw_then_rectify_centroid_matches_rectified_image() -> None:
     # would also cost a remap of both full frames every frame).
     assert np.median(fast_err) < 0.6  # px from the ball centre; every ball is partly hidden here
     assert np.median(fast_err) <= np.median(slow_err) + 0.05
+
+
+def test_rectified_points_map_back_to_the_raw_pixels() -> None:
+    """raw_left / raw_right invert left / right over the whole image, on a strongly
+    distorted lens too, and a rectified point on the partner's row lands on the raw
+    projection of the same 3D point."""
+    rig = StereoRig.make(seed=3, k1=-0.3)
+    rect = Rectifier.from_rig(rig)
+    g = np.stack(np.meshgrid(np.linspace(20, 620, 7), np.linspace(20, 460, 5)), -1).reshape(-1, 2)
+    assert np.abs(rect.raw_left(rect.left(g)) - g).max() < 1e-6
+    assert np.abs(rect.raw_right(rect.right(g)) - g).max() < 1e-6
+    X = np.array([[30.0, -20.0, 450.0]])  # mm, left camera frame
+    uv_l, uv_r = rig.left.project(X)[0], rig.right.project(X)[0]
+    l, r = rect.left(uv_l)[0], rect.right(uv_r)[0]
+    d = l[0] - r[0]
+    # The left view's point from the right one's row and the disparity alone.
+    assert np.linalg.norm(rect.raw_left(np.array([[r[0] + d, r[1]]]))[0] - uv_l) < 0.05
+    assert np.linalg.norm(rect.raw_right(np.array([[l[0] - d, l[1]]]))[0] - uv_r) < 0.05

@@ -3,6 +3,8 @@ search, and accuracy / robustness on rendered marker-hand sequences."""
 
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 import pytest
@@ -183,3 +185,111 @@ def test_lost_marker_is_searched_near_the_hand_not_everywhere() -> None:
     assert obs["ring"].state == "tracked"
     assert np.linalg.norm(np.array(obs["ring"].uv) - _layout()["ring"]) < 0.5
     assert tr.full_searches == before
+
+
+# --------------------------------------------------------------------------- look-alikes touching a marker
+
+
+def _pose_frames(rig, shifts, occluders, seed=0):
+    """Rendered start-pose frames with the palm shifted by ``shifts`` (mm, (n, 3)) before a
+    plain background (no clutter) and the given look-alike ``occluders``."""
+    from handrecon.rig import SensorModel
+    from handrecon.synth_scene import PALETTES, hand_joints, render_hand_pair
+
+    rng = np.random.default_rng(seed)
+    bg = BackgroundSpec(seed=seed, n_shapes=0, marker_colored=0, skin_colored=0)
+    centre = np.array([rig.baseline_mm / 2, 10.0, 420.0])
+    out = []
+    for s in shifts:
+        joints = hand_joints(centre + s)
+        left, right, truth = render_hand_pair(rig, joints, "classic", bg, SensorModel(), rng, occluders=occluders)
+        out.append((left, right, truth, joints))
+    return out, PALETTES["classic"]
+
+
+def test_marker_touched_by_a_same_coloured_stripe_is_found() -> None:
+    """A 3 mm (~5 px) stripe of the thumb's colour runs just behind the thumb marker and
+    touches it in both views: the blob is elongated, yet the first search finds the marker
+    disc inside it, and the hand's five markers are tracked from the first frame."""
+    from handrecon.synth_scene import Occluder, hand_joints
+
+    rig = StereoRig.make(seed=1)
+    tip = hand_joints(np.array([rig.baseline_mm / 2, 10.0, 420.0]))["thumb"][3]
+    a, b = tip + (-60.0, -8.2, 8.0), tip + (60.0, -8.2, 8.0)  # edge 1 mm into the ball's outline
+    (frame,), pal = _pose_frames(rig, [np.zeros(3)], [])
+    model = model_from_picks(frame[0], {f: frame[2][f]["left"]["uv"] for f in FINGERS})
+    (frame,), _ = _pose_frames(rig, [np.zeros(3)], [Occluder(a=a, radius=1.5, colour=pal["thumb"], b=b)])
+    left, right, truth, _ = frame
+    tk = StereoMarkerTracker(model, Rectifier.from_rig(rig))
+    res = tk.update(left, right)
+    assert res["thumb"].state == "tracked"
+    for side, o in (("left", res["thumb"].left), ("right", res["thumb"].right)):
+        # The first search reports the centroid of the marker's visible pixels.
+        # (A stripe lying along the disc's edge widens it there: ~1 px bias.)
+        assert np.linalg.norm(np.subtract(o.uv, truth["thumb"][side]["uv"])) < 1.5, side
+    assert all(r.state == "tracked" for r in res.values())
+
+
+def test_blobs_take_discs_out_of_elongated_blobs_but_not_out_of_stripes_or_areas() -> None:
+    from handrecon.track import blobs
+
+    m = np.zeros((120, 200), np.uint8)
+    cv2.circle(m, (60, 60), 9, 255, -1)
+    cv2.line(m, (0, 46), (199, 50), 255, 4)  # touches the disc
+    cs = blobs(m, 4, min_disc_r=4.5)
+    assert len(cs) == 1 and np.linalg.norm(cs[0].uv - (60, 60)) < 1.0
+    assert 0.7 < cs[0].area / (math.pi * 81) < 1.3
+    stripe = np.zeros_like(m)
+    cv2.line(stripe, (0, 48), (199, 52), 255, 5)
+    assert blobs(stripe, 4, min_disc_r=4.5) == []
+    cv2.line(m, (40, 0), (50, 119), 255, 5)  # a second one, touching it on the left
+    cs = blobs(m, 4, min_disc_r=4.5)
+    assert len(cs) == 1 and np.linalg.norm(cs[0].uv - (60, 60)) < 1.0
+    band = np.zeros_like(m)
+    band[40:80, :] = 255  # a long same-coloured poster edge: no marker anywhere in it
+    assert blobs(band, 4, min_disc_r=4.5) == []
+
+
+def _blob_area_at(img: np.ndarray, model: ColorModel, name: str, uv) -> int:
+    """Pixels of ``name``'s colour connected to pixel ``uv`` (the look-alike merged or not)."""
+    from handrecon.segment import channel_luts, gate_bits
+
+    bits = gate_bits(cv2.cvtColor(img, cv2.COLOR_BGR2HSV), channel_luts([model[name]]))
+    _, lab = cv2.connectedComponents(((bits & 1) * 255).astype(np.uint8), connectivity=8)
+    k = lab[int(round(uv[1])), int(round(uv[0]))]
+    return int((lab == k).sum()) if k else 0
+
+
+def test_marker_merged_with_a_lookalike_in_one_view_is_tracked_through_its_partner() -> None:
+    """The index marker moves onto a big ball of its own colour far behind the hand. By
+    parallax they merge in the left view only; the right view tracks it cleanly. The left
+    view finds it on the partner's epipolar row at the marker's disparity, so the pair
+    stays tracked, close to the true centre, in every frame."""
+    from handrecon.synth_scene import Occluder, hand_joints
+
+    rig = StereoRig.make(seed=0)
+    n = 16
+    shifts = np.array([[2.0 * (k - n + 1), 0.0, 0.0] for k in range(n)])  # 2 mm a frame to +x
+    tip = hand_joints(np.array([rig.baseline_mm / 2, 10.0, 420.0]))["index"][3]
+    # At the last frame the ball covers ~8 mm of the marker's outline in the left view.
+    z = 800.0
+    sep = (7.0 + 25.0 * 420.0 / z - 8.0) / 420.0
+    ball = Occluder(a=np.array([(tip[0] / tip[2] + sep) * z, tip[1] / tip[2] * z, z]), radius=25.0)
+    frames, pal = _pose_frames(rig, shifts[:1], [])
+    model = model_from_picks(frames[0][0], {f: frames[0][2][f]["left"]["uv"] for f in FINGERS})
+    ball.colour = pal["index"]
+    frames, _ = _pose_frames(rig, shifts, [ball])
+    tk = StereoMarkerTracker(model, Rectifier.from_rig(rig))
+    merged = 0
+    for k, (left, right, truth, _) in enumerate(frames):
+        res = tk.update(left, right)
+        t = truth["index"]
+        a_l = _blob_area_at(left, model, "index", t["left"]["uv"])
+        a_r = _blob_area_at(right, model, "index", t["right"]["uv"])
+        merged += a_l > 3 * a_r  # the scene does what it should: merged on the left only
+        r = res["index"]
+        assert r.state == "tracked", k
+        if k > 0:  # (the first search reports the visible pixels' centroid)
+            for side, o in (("left", r.left), ("right", r.right)):
+                assert np.linalg.norm(np.subtract(o.uv, t[side]["uv_center"])) < 1.0, (k, side)
+    assert merged >= 4
