@@ -1097,24 +1097,18 @@ class StereoMarkerTracker:
             return [c for c in cs if a <= 0 or c.area <= max(1.8 * a, a + 25)]
 
         # One view still has the marker: take the other view's blob on its epipolar row.
-        for n in only_l:
-            okr = self.rect.right(R.tracks[n].uv)[0]
-            best, bc = None, np.inf
-            for c in not_merged(R, n, cl.get(n, [])):
-                lr_ = self.rect.left(c.uv)[0]
-                d = float(lr_[0] - okr[0]) * sign
-                if abs(lr_[1] - okr[1]) <= tol and d > 0 and dcost(d) < bc:
-                    best, bc = c, dcost(d)
-            L.commit({n: best})
-        for n in only_r:
-            okl = self.rect.left(L.tracks[n].uv)[0]
-            best, bc = None, np.inf
-            for c in not_merged(L, n, cr.get(n, [])):
-                rr_ = self.rect.right(c.uv)[0]
-                d = float(okl[0] - rr_[0]) * sign
-                if abs(okl[1] - rr_[1]) <= tol and d > 0 and dcost(d) < bc:
-                    best, bc = c, dcost(d)
-            R.commit({n: best})
+        for names, want, have, cands, want_is_left in ((only_l, L, R, cl, True), (only_r, R, L, cr, False)):
+            rect_want, rect_have = ((self.rect.left, self.rect.right) if want_is_left
+                                    else (self.rect.right, self.rect.left))
+            for n in names:
+                ok_uv = rect_have(have.tracks[n].uv)[0]
+                best, bc = None, np.inf
+                for c in not_merged(have, n, cands.get(n, [])):
+                    c_uv = rect_want(c.uv)[0]
+                    d = float(c_uv[0] - ok_uv[0] if want_is_left else ok_uv[0] - c_uv[0]) * sign
+                    if abs(c_uv[1] - ok_uv[1]) <= tol and d > 0 and dcost(d) < bc:
+                        best, bc = c, dcost(d)
+                want.commit({n: best})
         if not both:
             return
         options = {n: [] for n in both}
