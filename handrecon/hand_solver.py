@@ -16,6 +16,7 @@ and per-finger angles give all joints, with the start pose exactly as the solver
 from __future__ import annotations
 
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Mapping
 
@@ -27,8 +28,8 @@ from .hand_model import HandModel, base_layout, camera_to_hand, default_hand_mod
 from .thumb_ik import solve_thumb, thumb_fk, thumb_params_from_direction
 
 
-# A start-pose frame counts only while every fingertip stays this close to its running
-# mean: marker noise at 45 cm is 1-2 mm, a finger starting to bend moves several mm.
+# A start-pose frame counts only while every fingertip stays this close to the median of
+# the last start_frames frames: marker noise at 45 cm is 1-2 mm, a bending finger moves more.
 START_STILL_MM = 8.0
 
 
@@ -72,8 +73,7 @@ class HandSolver:
         self.model = model
         self.method = method
         self.bases: dict[str, np.ndarray] | None = None
-        self._sum = {f: np.zeros(3) for f in FINGERS}
-        self._count = 0
+        self._window: deque[dict[str, np.ndarray]] = deque(maxlen=max(1, model.start_frames))
 
     @property
     def initialised(self) -> bool:
@@ -88,8 +88,7 @@ class HandSolver:
     def reset(self) -> None:
         """Forget the start pose; the next frames collect it again."""
         self.bases = None
-        self._sum = {f: np.zeros(3) for f in FINGERS}
-        self._count = 0
+        self._window.clear()
 
     def initialise_from_tips(self, mean_tips_cam: Mapping[str, np.ndarray]) -> None:
         """Set the bases from start-pose tips (3,) mm camera frame: B = tip - 3 u dir."""
@@ -104,29 +103,34 @@ class HandSolver:
         pts = {f: _as_point(tips.get(f)) for f in FINGERS}
         n_need = self.model.start_frames
         if self.bases is None:
-            moved = False
             if all(p is not None for p in pts.values()):
-                if self._count and any(np.linalg.norm(pts[f] - self._sum[f] / self._count)
-                                       > START_STILL_MM for f in FINGERS):
-                    # The hand is not holding the start pose: averaging moving fingertips
-                    # would put the bases where no finger is. Start over from this frame.
-                    self._sum = {f: np.zeros(3) for f in FINGERS}
-                    self._count = 0
-                    moved = True
-                for f in FINGERS:
-                    self._sum[f] += pts[f]
-                self._count += 1
-            if self._count < n_need:
+                self._window.append(pts)
+            still = self._still_frames() if len(self._window) == n_need else None
+            if still is None:
                 missing = [f for f in FINGERS if pts[f] is None]
                 extra = f", waiting for {', '.join(missing)}" if missing else ""
-                extra += ", hold the hand still" if moved else ""
-                return HandPose(False, f"collecting start pose {self._count}/{n_need}{extra}",
+                if len(self._window) == n_need:
+                    extra += ", hold the hand still"
+                return HandPose(False, f"collecting start pose {len(self._window)}/{n_need}{extra}",
                                 joints={f: None for f in FINGERS},
                                 clamped={f: False for f in FINGERS},
                                 iterations={f: 0 for f in FINGERS},
                                 flags={f: "not initialised" for f in FINGERS})
-            self.initialise_from_tips({f: self._sum[f] / self._count for f in FINGERS})
+            self.initialise_from_tips({f: np.mean([w[f] for w in still], axis=0) for f in FINGERS})
         return self._solve(pts)
+
+    def _still_frames(self) -> list[dict[str, np.ndarray]] | None:
+        """The window's frames that hold the start pose, or None if too few do.
+
+        A frame holds it when every fingertip lies within START_STILL_MM of the window's
+        median; one frame in five may be an outlier (a marker briefly mis-measured), more
+        means the hand is moving and the window slides on.
+        """
+        med = {f: np.median([w[f] for w in self._window], axis=0) for f in FINGERS}
+        still = [w for w in self._window
+                 if all(np.linalg.norm(w[f] - med[f]) <= START_STILL_MM for f in FINGERS)]
+        allowed = len(self._window) // 5
+        return still if len(still) >= len(self._window) - allowed else None
 
     def _solve(self, pts: dict[str, np.ndarray | None]) -> HandPose:
         m = self.model

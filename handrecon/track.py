@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -81,6 +81,7 @@ class MarkerObservation:
     state: str
     window: tuple[int, int, int, int]
     area: float = 0.0
+    uv_centroid: tuple[float, float] | None = None  # when uv came from a circle fit
 
 
 @dataclass
@@ -109,6 +110,7 @@ class _Track:
     window: tuple[int, int, int, int] = (0, 0, 0, 0)
     last_seen: np.ndarray | None = None  # last tracked position, kept while lost
     r_fit: float | None = None  # marker radius px from recent circle fits
+    centroid: np.ndarray | None = None  # this frame's centroid when uv is a circle's centre
     fit_misses: int = 0
     seen_frame: int = -10**9  # tracker frame count when last tracked
     merged: bool = False  # this frame's blob ran into a look-alike of its colour
@@ -157,7 +159,9 @@ class MultiMarkerTracker:
         out = {}
         for n, t in self.tracks.items():
             uv = None if t.uv is None or t.state == "lost" else (float(t.uv[0]), float(t.uv[1]))
-            out[n] = MarkerObservation(uv, t.state, t.window, t.area)
+            cen = t.centroid if (uv is not None and t.state == "tracked") else None
+            out[n] = MarkerObservation(uv, t.state, t.window, t.area,
+                                       None if cen is None else (float(cen[0]), float(cen[1])))
         return out
 
     def _rectangles(self, W: int, H: int) -> None:
@@ -326,7 +330,9 @@ class MultiMarkerTracker:
             return None
         uv = np.array([x0 + cx0 + mo["m10"] / mo["m00"], y0 + cy0 + mo["m01"] / mo["m00"]])
         centre = self._circle_centre(t, sel8, area)
+        t.centroid = None
         if centre is not None:
+            t.centroid = uv
             uv = np.array([x0 + cx0 + centre[0], y0 + cy0 + centre[1]])
         return uv, area, (x0 + cx, y0 + cy, cw, ch), False
 
@@ -923,6 +929,7 @@ class StereoMarkerTracker:
         ul = np.array([ol[n].uv if ol[n].uv is not None else nan for n in self.names], float)
         ur = np.array([orr[n].uv if orr[n].uv is not None else nan for n in self.names], float)
         lr, rr, ok = rectify_pairs(ul, ur, self.rect, self.row_tol)
+        self._centroid_fallback(ol, orr, lr, rr, ok)
         ok = ok & depth_consistent(lr[:, 0] - rr[:, 0], ok, self.max_disparity_spread)
         for k, n in enumerate(self.names):
             if ok[k] and ol[n].state == "tracked" and orr[n].state == "tracked":
@@ -1048,6 +1055,26 @@ class StereoMarkerTracker:
             if abs(dnew - med) > self.max_disparity_spread * abs(med):
                 return None
         return c
+
+    def _centroid_fallback(self, ol, orr, lr, rr, ok) -> None:
+        """Where the rows disagree because one view fitted a circle (a partly hidden ball)
+        and the other did not, pair the two centroids instead: the same estimator in both
+        views. Updates ``ol``/``orr``, ``lr``/``rr`` and ``ok`` in place."""
+        from .stereo_match import rectify_pairs
+
+        for k, n in enumerate(self.names):
+            a, b = ol[n], orr[n]
+            if ok[k] or a.state != "tracked" or b.state != "tracked":
+                continue
+            if a.uv_centroid is None and b.uv_centroid is None:
+                continue
+            ua = a.uv_centroid or a.uv
+            ub = b.uv_centroid or b.uv
+            l2, r2, ok2 = rectify_pairs(np.array([ua], float), np.array([ub], float), self.rect, self.row_tol)
+            if ok2[0]:
+                lr[k], rr[k], ok[k] = l2[0], r2[0], True
+                ol[n] = replace(a, uv=ua)
+                orr[n] = replace(b, uv=ub)
 
     def _disparities(self) -> list[float]:
         """Disparities of markers known in both views (rectified px)."""

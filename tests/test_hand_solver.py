@@ -128,7 +128,8 @@ def test_bench_ik_reports_both_methods():
 
 
 def test_start_pose_needs_a_still_hand():
-    """Frames in which the fingers are already moving do not make the start pose."""
+    """A finger that is already bending keeps the start pose from being taken; a single
+    mis-measured frame does not, and is left out of the mean."""
     from handrecon.hand_model import default_hand_model
     from handrecon.hand_solver import HandSolver, synthetic_start_tips
 
@@ -136,15 +137,17 @@ def test_start_pose_needs_a_still_hand():
     solver = HandSolver(model)
     tips = synthetic_start_tips(model, np.array([30.0, 40.0, 450.0]))
     n = model.start_frames
-    for k in range(n - 1):  # almost enough still frames ...
-        assert not solver.update(tips).initialised
-    bent = dict(tips)
-    bent["index"] = tips["index"] + np.array([0.0, 5.0, -12.0])  # ... then a finger moves
-    pose = solver.update(bent)
-    assert not pose.initialised and "still" in pose.status
-    for k in range(n - 1):  # the count starts again with the hand back in place
-        assert not solver.update(tips).initialised
-    pose = solver.update(tips)
+    for k in range(2 * n):  # the index finger bends 3 mm per frame: never still
+        moving = dict(tips)
+        moving["index"] = tips["index"] + np.array([0.0, 0.5 * k, -3.0 * k])
+        pose = solver.update(moving)
+        assert not pose.initialised
+    assert "still" in pose.status
+    for k in range(n):  # held still, with one wild frame in the middle
+        frame = dict(tips)
+        if k == n // 2:
+            frame["ring"] = tips["ring"] + np.array([0.0, 0.0, 40.0])
+        pose = solver.update(frame)
     assert pose.initialised
     for f, b in solver.bases_camera().items():
         expect = tips[f] - 3 * model.phalanx_mm[f] * (
