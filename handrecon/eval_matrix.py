@@ -223,15 +223,20 @@ def run_scenario(scn: Scenario, out_dir: Path, oracle: bool = True) -> dict:
     res["pipeline_s"] = round(sum(s["s"] for s in res["steps"].values()), 1)
     if oracle and calib.is_file():
         res["oracle"] = oracle_run(session, work, calib)
+    _analyse(res, scn, session, calib, colors, points)
+    res["wall_s"] = round(time.monotonic() - t_all, 1)
+    (folder / "result.json").write_text(json.dumps(res, indent=1, default=_json))
+    return res
+
+
+def _analyse(res: dict, scn: Scenario, session: Path, calib: Path, colors: Path, points: Path) -> None:
+    """Fill ``res`` with the calibration, auto-tune and tracking checks of what exists."""
     if calib.is_file():
         res["calib"] = calibration_check(calib, session)
     if colors.is_file():
         res["autotune"] = autotune_check(colors, session, scn.spec.palette)
     if points.is_file() and res["steps"].get("run", {}).get("rc") == 0:
         res.update(tracking_analysis(points, session, calib))
-    res["wall_s"] = round(time.monotonic() - t_all, 1)
-    (folder / "result.json").write_text(json.dumps(res, indent=1, default=_json))
-    return res
 
 
 def reanalyse(scn: Scenario, out_dir: Path) -> dict | None:
@@ -243,12 +248,7 @@ def reanalyse(scn: Scenario, out_dir: Path) -> dict | None:
     res = json.loads(stored.read_text())
     session, work = folder / "session", folder / "work"
     calib, colors, points = work / "stereo.yaml", work / "colors.yaml", work / "points.jsonl"
-    if calib.is_file():
-        res["calib"] = calibration_check(calib, session)
-    if colors.is_file():
-        res["autotune"] = autotune_check(colors, session, scn.spec.palette)
-    if points.is_file() and res["steps"].get("run", {}).get("rc") == 0:
-        res.update(tracking_analysis(points, session, calib))
+    _analyse(res, scn, session, calib, colors, points)
     if calib.is_file():
         res["oracle"] = oracle_run(session, work, calib)
     stored.write_text(json.dumps(res, indent=1, default=_json))

@@ -389,7 +389,20 @@ class DeviceSource(FrameSource):
 # Video files
 
 
-class VideoSource(FrameSource):
+class _DecodedSource(FrameSource):
+    """A file source: ``grab`` decodes the next frame into ``_held``; ``retrieve`` hands it over."""
+
+    _held: Frame | None = None
+
+    def retrieve(self) -> Frame:
+        self._check_open()
+        if self._held is None:
+            raise RuntimeError(f"{self.name}: retrieve() without grab()")
+        frame, self._held = self._held, None
+        return frame
+
+
+class VideoSource(_DecodedSource):
     """A video file read through OpenCV (FFmpeg backend). ``grab`` decodes and holds.
 
     The first frame is decoded at open, so an undecodable file fails with SourceInitError
@@ -506,12 +519,6 @@ class VideoSource(FrameSource):
             self._fill()
         self._held = self._queue.popleft()
 
-    def retrieve(self) -> Frame:
-        self._check_open()
-        if self._held is None:
-            raise RuntimeError(f"{self.name}: retrieve() without grab()")
-        frame, self._held = self._held, None
-        return frame
 
     def close(self) -> None:
         if not self._closed:
@@ -523,7 +530,7 @@ class VideoSource(FrameSource):
 # Still images
 
 
-class ImageSequenceSource(FrameSource):
+class ImageSequenceSource(_DecodedSource):
     """Still images from a folder, a glob pattern or a single file, in sorted name order.
 
     An image that fails to decode (or differs in size from the first) becomes a broken
@@ -591,12 +598,6 @@ class ImageSequenceSource(FrameSource):
         else:
             self._held = Frame(i, i / self.fps, img, self.name)
 
-    def retrieve(self) -> Frame:
-        self._check_open()
-        if self._held is None:
-            raise RuntimeError(f"{self.name}: retrieve() without grab()")
-        frame, self._held = self._held, None
-        return frame
 
 
 def _is_image_file(path: str) -> bool:
