@@ -212,14 +212,6 @@ def _write_missed(path: Path, left: np.ndarray, right: np.ndarray, cl: np.ndarra
     cv2.imwrite(str(path), tile)
 
 
-def collect_pairs(left: str, right: str, pattern: tuple[int, int], max_pairs: int = 40,
-                  keep_images: bool = False, **source_options):
-    """Compatibility form of :func:`collect_board_pairs`: (pairs, size, images, examined)."""
-    col = collect_board_pairs(left, right, pattern, max_pairs=max_pairs, keep_images=keep_images,
-                              **source_options)
-    return col.pairs, col.size, col.images, col.examined
-
-
 def write_previews(out_dir: Path, report: CalibrationReport, pattern: tuple[int, int],
                    images: dict[str, tuple[np.ndarray, np.ndarray]],
                    corners: dict[str, CornerPair]) -> list[Path]:

@@ -113,8 +113,7 @@ def _status(res: FrameResult, fps: float) -> str:
 
 def run_loop(left: str, right: str, calib: Path, colors: Path, hand: Path,
              points: Path | None = None, video: Path | None = None, png_dir: Path | None = None,
-             max_frames: int | None = None, no_render: bool = False, side_by_side: bool = False,
-             quiet: bool = False) -> RunResult:
+             max_frames: int | None = None, no_render: bool = False, side_by_side: bool = False) -> RunResult:
     """Run the whole loop; returns what happened. Raises HandreconError for bad input, after
     closing every output (the points file then ends at the last processed pair)."""
     colour_model = load_colors(colors)
@@ -139,7 +138,7 @@ def run_loop(left: str, right: str, calib: Path, colors: Path, hand: Path,
         total = stereo.left.frame_count
         if max_frames is not None:
             total = min(total, max_frames) if total else max_frames
-        progress = Progress("run", total=total, stream=sys.stderr if not quiet else _Null())
+        progress = Progress("run", total=total)
         sums = {k: 0.0 for k in ("decode", "markers", "3d", "ik", "render")}
         tracked = {f: 0 for f in FINGERS}
         t_first = None
@@ -211,14 +210,6 @@ def run_loop(left: str, right: str, calib: Path, colors: Path, hand: Path,
     if problem is not None:
         raise HandreconError(f"{problem} (outputs hold the {result.frames} pairs before it)")
     return result
-
-
-class _Null:
-    def write(self, _s: str) -> None:
-        pass
-
-    def flush(self) -> None:
-        pass
 
 
 def print_summary(result: RunResult, out=None) -> None:

@@ -550,6 +550,15 @@ class SequenceSpec:
     occlusions: list = field(default_factory=list)
 
 
+def occluder_in_front(rig: StereoRig, point: np.ndarray, fraction: float,
+                      radius: float = 15.0) -> Occluder:
+    """A ball ``fraction`` of the way from ``point`` (mm) towards the cameras' midpoint: on
+    both views' lines of sight, so it hides the point in both."""
+    mid = np.array([rig.baseline_mm / 2, 0.0, 0.0])
+    p = np.asarray(point, float)
+    return Occluder(a=p + fraction * (mid - p), radius=radius)
+
+
 def sequence_joints(rig: StereoRig, spec: SequenceSpec, k: int) -> dict[str, np.ndarray]:
     """Joints of frame ``k`` of ``spec`` (palm centred between the cameras)."""
     rng = np.random.default_rng(spec.seed)
@@ -580,13 +589,8 @@ def render_sequence(rig: StereoRig, spec: SequenceSpec, palette="classic",
         gain = spec.base_gain * (1 + 0.5 * spec.gain_drift * math.sin(2 * np.pi * k / 70.0))
         sensor_k = SensorModel(gain=gain, vignetting=base.vignetting, blur_sigma=base.blur_sigma,
                                noise_sigma=base.noise_sigma)
-        occ = []
-        for finger, k0, n in spec.occlusions:
-            if k0 <= k < k0 + n:
-                tip = joints[finger][3]
-                # Halfway to the cameras on the line to their midpoint: hides it in both views.
-                mid = np.array([rig.baseline_mm / 2, 0.0, 0.0])
-                occ.append(Occluder(a=tip + 0.15 * (mid - tip), radius=15.0))
+        occ = [occluder_in_front(rig, joints[finger][3], 0.15)
+               for finger, k0, n in spec.occlusions if k0 <= k < k0 + n]
         left, right, truth = render_hand_pair(rig, joints, palette, background, sensor_k, rng, ss=ss,
                                               occluders=occ, frame=k, jpeg_quality=jpeg_quality)
         yield k, left, right, truth, joints

@@ -32,7 +32,7 @@ from .hand_model import HandModel, default_hand_model
 from .hand_solver import pose_hand
 from .progress import Progress
 from .rig import Chessboard, SensorModel, StereoRig, write_board_session
-from .synth_scene import BackgroundSpec, Occluder, render_hand_pair
+from .synth_scene import BackgroundSpec, occluder_in_front, render_hand_pair
 from .thumb_ik import thumb_params_from_direction
 from .video_sink import VideoSink
 
@@ -123,9 +123,7 @@ def write_session(out_dir: str | Path, spec: SessionSpec | None = None, rig: Ste
             if spec.occlusion is not None:
                 finger, k0, n = spec.occlusion
                 if k0 <= k < k0 + n:
-                    tip = joints[finger][3]
-                    mid = np.array([rig.baseline_mm / 2, 0.0, 0.0])
-                    occluders.append(Occluder(a=tip + 0.3 * (mid - tip), radius=15.0))
+                    occluders.append(occluder_in_front(rig, joints[finger][3], 0.3))
             left, right, truth = render_hand_pair(
                 rig, joints, spec.palette, spec.background, sensor, rng, ss=spec.ss,
                 occluders=occluders, frame=k, jpeg_quality=None)  # the AVI's MJPG compresses
