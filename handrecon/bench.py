@@ -1,8 +1,9 @@
 """`handrecon bench`: per-stage milliseconds per frame pair on a synthetic session.
 
-Three loops over the same AVI pair, side by side: decode only; the full loop without
-rendering; the full loop with off-screen rendering of every frame. Figures are means
-over the pairs after the first (the first pair pays for whole-image acquisition).
+Four loops over the same AVI pair, side by side: decode only; the full loop without
+rendering on one thread; the same with the read-ahead thread `run` uses for files; the
+full loop with off-screen rendering of every frame. Figures are means over the pairs
+after the first (the first pair pays for whole-image acquisition).
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from .hand_model import load_hand_model
 from .hand_solver import bench_ik
 from .pipeline import Pipeline, marker_bgr
 from .progress import Progress
+from .read_ahead import ReadAhead
 from .sources import open_source, open_stereo
 from .synth_session import SessionSpec, ensure_session
 
@@ -57,7 +59,7 @@ def _decode_only(session: Path, n: int) -> float:
         return (time.perf_counter() - t0) / max(1, k)
 
 
-def _full_loop(session: Path, calib, colors, hand, n: int, render: bool):
+def _full_loop(session: Path, calib, colors, hand, n: int, render: bool, read_ahead: bool = True):
     scene = None
     if render:
         from .render import HandScene, opengl_available
@@ -67,10 +69,11 @@ def _full_loop(session: Path, calib, colors, hand, n: int, render: bool):
             return None, why
         scene = HandScene(640, 480, marker_colors=marker_bgr(colors), offscreen=True)
     pipe = Pipeline(calib, colors, hand)
-    sums: dict[str, list[float]] = {"decode": [], "markers": [], "3d": [], "ik": [], "render": []}
+    sums: dict[str, list[float]] = {"read": [], "markers": [], "3d": [], "ik": [], "render": []}
     total = []
     try:
-        with open_stereo(str(session / "left.avi"), str(session / "right.avi")) as st:
+        st = open_stereo(str(session / "left.avi"), str(session / "right.avi"))
+        with (ReadAhead(st) if read_ahead else st) as st:
             k = 0
             while k < n:
                 t0 = time.perf_counter()
@@ -86,7 +89,7 @@ def _full_loop(session: Path, calib, colors, hand, n: int, render: bool):
                     scene.render()
                 t3 = time.perf_counter()
                 if k > 0:
-                    sums["decode"].append(t1 - t0)
+                    sums["read"].append(t1 - t0)
                     for key, v in res.timings.items():
                         sums[key].append(v)
                     sums["render"].append(t3 - t2)
@@ -110,25 +113,28 @@ def bench_command(frames: int = 120, out_dir: Path = Path("bench_out")) -> None:
     cv2.setNumThreads(1)  # as `run` does: the per-marker windows are too small to share
     spec = SessionSpec(n_frames=max(30, int(frames)), board_pairs=12)
     session = ensure_session(Path(out_dir) / "session", spec)
-    bar = Progress("bench", total=5)
+    bar = Progress("bench", total=6)
     calib = _calibrate_quietly(session)
     colors = _colors(session)
     hand = load_hand_model(session / "hand.yaml")
     bar.update(1, "decode only")
     decode_s = _decode_only(session, spec.n_frames)
-    bar.update(2, "loop without rendering")
+    bar.update(2, "loop without rendering, one thread")
+    serial, _ = _full_loop(session, calib, colors, hand, spec.n_frames, render=False, read_ahead=False)
+    bar.update(3, "loop without rendering")
     plain, _ = _full_loop(session, calib, colors, hand, spec.n_frames, render=False)
-    bar.update(3, "loop with off-screen rendering")
+    bar.update(4, "loop with off-screen rendering")
     rendered, why = _full_loop(session, calib, colors, hand, spec.n_frames, render=True)
-    bar.update(4, "IK")
+    bar.update(5, "IK")
     ik = bench_ik(2000)
-    bar.update(5)
+    bar.update(6)
     bar.close()
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     w, h = calib.size
     print(f"\nsynthetic session: {spec.n_frames} pairs at {w}x{h}, MJPG AVI ({session})")
     print(f"{'stage':<22}{'no render':>12}{'with render':>14}   (ms per pair, means unless noted)")
-    keys = ["decode", "markers", "3d", "ik", "after decode", "after decode, median",
+    print(f"{'decode':<22}{1000 * decode_s:>12.3f}{'':>14}   (the decode-only loop)")
+    keys = ["read", "markers", "3d", "ik", "after decode", "after decode, median",
             "after decode, p95", "render"]
     for key in keys:
         a = plain.get(key, 0.0)
@@ -138,7 +144,13 @@ def bench_command(frames: int = 120, out_dir: Path = Path("bench_out")) -> None:
     print(f"{'pairs/s':<22}{plain['pairs/s']:>12.1f}"
           f"{(rendered['pairs/s'] if rendered else float('nan')):>14.1f}")
     print(f"decode-only loop: {1000 * decode_s:.3f} ms per pair, {decode_fps:.1f} pairs/s; "
-          f"replay/decode-only throughput ratio {plain['pairs/s'] / decode_fps:.2f}")
+          f"replay/decode-only throughput ratio {plain['pairs/s'] / decode_fps:.2f} with read-ahead "
+          f"(as `run` replays), {serial['pairs/s'] / decode_fps:.2f} on one thread "
+          f"({serial['pairs/s']:.1f} pairs/s)")
+    print(f"one thread: after decode {serial['after decode']:.3f} ms mean, "
+          f"{serial['after decode, median']:.3f} median")
+    print("read: the wait for the next pair; with read-ahead only the part of its decode "
+          "that processing did not cover")
     if rendered is None:
         print(f"rendering not measured: {why}", file=sys.stderr)
     print(f"IK, five fingers: root {ik.get('root_ms_per_frame', float('nan')):.3f} ms/frame "

@@ -19,6 +19,7 @@ from .hand_model import load_hand_model
 from .pipeline import FrameResult, Pipeline, marker_bgr
 from .points_file import PointsWriter, frame_record
 from .progress import Progress
+from .read_ahead import ReadAhead
 from .sources import open_stereo
 
 RENDER_SIZE = (640, 480)
@@ -124,6 +125,8 @@ def run_loop(left: str, right: str, calib: Path, colors: Path, hand: Path,
     cv2.setNumThreads(1)
     result = RunResult()
     stereo = open_stereo(left, right)
+    if not stereo.is_live:
+        stereo = ReadAhead(stereo)
     worker = last = writer = None
     problem: HandreconError | None = None
     try:
@@ -139,7 +142,8 @@ def run_loop(left: str, right: str, calib: Path, colors: Path, hand: Path,
         if max_frames is not None:
             total = min(total, max_frames) if total else max_frames
         progress = Progress("run", total=total)
-        sums = {k: 0.0 for k in ("decode", "markers", "3d", "ik", "render")}
+        # "read": waiting for the next pair (its decode, less what the read-ahead overlapped).
+        sums = {k: 0.0 for k in ("read", "markers", "3d", "ik", "render")}
         tracked = {f: 0 for f in FINGERS}
         t_first = None
         start = time.monotonic()
@@ -164,7 +168,7 @@ def run_loop(left: str, right: str, calib: Path, colors: Path, hand: Path,
                 except KeyboardInterrupt:
                     result.stopped_by = "SIGINT"
                     break
-                sums["decode"] += time.perf_counter() - t0
+                sums["read"] += time.perf_counter() - t0
                 if t_first is None:
                     t_first = pair.timestamp
                 res = pipeline.process(pair, pair.timestamp - t_first)

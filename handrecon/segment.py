@@ -68,6 +68,21 @@ def gate_bits(hsv: np.ndarray, lut: np.ndarray) -> np.ndarray:
     return g[:, :, 0] & g[:, :, 1] & g[:, :, 2]
 
 
+def hsv_boxes(marker: MarkerColor) -> list[tuple[tuple[int, int, int], tuple[int, int, int]]]:
+    """The marker's gate as inclusive HSV boxes ((h, s, v) low, (h, s, v) high) for
+    ``cv2.inRange``, one per run of consecutive selected hues: a pixel passes the gate
+    exactly when it lies in one of them (red, split across 0/180, takes two)."""
+    sel = np.flatnonzero(marker.hue_lut()[:180])
+    lo_s, hi_s = int(marker.sat_range[0]), int(marker.sat_range[1])
+    v = int(marker.val_min)
+    if len(sel) == 0:
+        return [((255, 255, 255), (0, 0, 0))]  # an empty box: nothing passes
+    breaks = np.flatnonzero(np.diff(sel) > 1)
+    starts = np.concatenate(([sel[0]], sel[breaks + 1]))
+    ends = np.concatenate((sel[breaks], [sel[-1]]))
+    return [((int(a), lo_s, v), (int(b), hi_s, 255)) for a, b in zip(starts, ends)]
+
+
 def marker_mask(bgr: np.ndarray, marker: MarkerColor) -> np.ndarray:
     """(H, W, 3) uint8 BGR -> (H, W) uint8 mask (255 = the marker's back-projection passes)."""
     bits = gate_bits(to_hsv(bgr), channel_luts([marker]))

@@ -43,7 +43,8 @@ import numpy as np
 
 from .colors import ColorModel
 from .marker_centre import fit_circle
-from .segment import channel_luts, forward_neighbour_filter, gate_bits, ring_fraction, skin_mask
+from .segment import channel_luts, forward_neighbour_filter, gate_bits, hsv_boxes, ring_fraction, skin_mask
+from .window_gate import gate_windows
 
 STATES = ("tracked", "predicted", "lost")
 _KERNELS = {k: cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)) for k in (3, 5, 7)}
@@ -137,6 +138,7 @@ class MultiMarkerTracker:
         if len(self.names) > 8:
             raise ValueError("at most 8 markers")
         self.lut = channel_luts([model[n] for n in self.names])
+        self._boxes = {n: hsv_boxes(model[n]) for n in self.names}
         self.tracks = {n: _Track(n, k) for k, n in enumerate(self.names)}
         self.inner: tuple[int, int, int, int] | None = None
         self.outer: tuple[int, int, int, int] | None = None
@@ -185,75 +187,68 @@ class MultiMarkerTracker:
 
     def local_step(self, bgr: np.ndarray) -> None:
         """Track the markers that have a position, inside their windows."""
-        ctx = self.prepare(bgr)
-        if ctx is not None:
-            canvas = ctx[1]
-            self.finish(ctx, forward_neighbour_filter(canvas, self.cfg.min_extent) if canvas is not None else None)
+        wins = self.windows(bgr)
+        if wins:
+            self.finish(wins, gate_windows([(bgr, self.gate_items(wins))], self.cfg.min_extent)[0])
 
-    def prepare(self, bgr: np.ndarray):
-        """Windows, HSV and colour gates of the active markers, stacked as bit planes of one
-        (h, w) uint8 canvas; returns (context, canvas) or None when no marker is active."""
+    def gate_items(self, wins: list) -> list[tuple[int, list, tuple[int, int, int, int] | None, int]]:
+        """(bit, HSV boxes, box, opening size) per window for :func:`window_gate.gate_windows`:
+        the opening grows with the marker (a thin stripe must be cut, the disc kept)."""
+        hb = self._boxes
+        if not self.cfg.open_spurs:
+            return [(t.bit, hb[t.name], b, 0) for t, b in wins]
+        return [(t.bit, hb[t.name], b, 0 if t.area <= 0 else 3 if t.radius < 6 else 5 if t.radius < 9 else 7)
+                for t, b in wins]
+
+    def windows(self, bgr: np.ndarray) -> list[tuple[_Track, tuple[int, int, int, int] | None]]:
+        """Start a frame: the rectangles, and each active marker's search window around its
+        prediction, (x0, y0, x1, y1) px clipped to the outer rectangle (None if empty)."""
         H, W = bgr.shape[:2]
         self._size = (H, W)
         self.frame += 1
         self._rectangles(W, H)
-        act = [t for t in self.tracks.values() if t.state != "lost"]
-        if not act:
-            return None
+        if self.outer is None:
+            return []
         ox0, oy0, ow, oh = self.outer
-        ox1, oy1 = ox0 + ow, oy0 + oh
-        boxes, hsvs = [], []
-        mh = mw = 0
-        gates = []
-        for t in act:
-            px, py = float(t.uv[0] + t.vel[0]), float(t.uv[1] + t.vel[1])
-            half = ((self.cfg.search_scale + min(t.missing, 4)) * t.radius
-                    + 0.25 * math.hypot(t.vel[0], t.vel[1]) + 3)
-            x0, y0 = max(int(px - half), 0, ox0), max(int(py - half), 0, oy0)
-            x1, y1 = min(int(px + half) + 2, W, ox1), min(int(py + half) + 2, H, oy1)
-            if x1 - x0 < 2 or y1 - y0 < 2:
-                boxes.append(None)
-                hsvs.append(None)
-                gates.append(None)
+        ox1, oy1 = min(ox0 + ow, W), min(oy0 + oh, H)
+        ox0, oy0 = max(ox0, 0), max(oy0, 0)
+        scale = self.cfg.search_scale
+        out = []
+        for t in self.tracks.values():
+            if t.state == "lost":
                 continue
-            hsv = cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2HSV)
-            hsvs.append(hsv)
-            boxes.append((x0, y0, x1, y1))
-            gates.append(gate_bits(hsv, self.lut))
-            mh, mw = max(mh, y1 - y0), max(mw, x1 - x0)
-        canvas = None
-        if mh:
-            canvas = np.zeros((mh, mw), np.uint8)
-            for t, b, g in zip(act, boxes, gates):
-                if b is not None:
-                    v = canvas[:b[3] - b[1], :b[2] - b[0]]
-                    v |= g & np.uint8(1 << t.bit)
-        return (act, canvas, boxes, hsvs), canvas
+            (ux, uy), (vx, vy) = t.uv.tolist(), t.vel.tolist()
+            px, py = ux + vx, uy + vy
+            half = (scale + min(t.missing, 4)) * t.radius + 0.25 * math.hypot(vx, vy) + 3
+            x0, y0 = max(int(px - half), ox0), max(int(py - half), oy0)
+            x1, y1 = min(int(px + half) + 2, ox1), min(int(py + half) + 2, oy1)
+            out.append((t, (x0, y0, x1, y1) if x1 - x0 >= 2 and y1 - y0 >= 2 else None))
+        return out
 
-    def finish(self, ctx, clean: np.ndarray | None) -> None:
-        """CAMSHIFT and centroids on the FNS-cleaned canvas from :meth:`prepare`."""
-        act, _, boxes, hsvs = ctx[0]
-        for t, b, hsv in zip(act, boxes, hsvs):
-            found = None
-            if b is not None:
-                x0, y0, x1, y1 = b
-                mask = cv2.compare(clean[:y1 - y0, :x1 - x0] & np.uint8(1 << t.bit), 0, cv2.CMP_GT)
-                found = self._camshift(t, mask, hsv, x0, y0)
+    def finish(self, wins: list, gated: list) -> None:
+        """CAMSHIFT and centroids of the windows from :meth:`windows`, gated by
+        :func:`window_gate.gate_windows`."""
+        for (t, b), g in zip(wins, gated):
+            found = None if g is None else self._camshift(t, g.mask, g.clean, g.hsv, b[0], b[1])
             self._advance(t, found, b)
 
-    def _camshift(self, t: _Track, mask: np.ndarray, hsv: np.ndarray, x0: int, y0: int):
+    def _camshift(self, t: _Track, mask: np.ndarray, clean: np.ndarray, hsv: np.ndarray,
+                  x0: int, y0: int):
         """CAMSHIFT from the predicted window, then the marker's sub-pixel centroid.
 
-        The centroid is taken over the largest connected blob in CAMSHIFT's window (so a
-        look-alike touching the window does not pull it) with each pixel weighted by its
+        mask: the window's colour mask, clean: the same with thin spurs opened away (see
+        :func:`window_gate.gate_windows`), both (h, w) uint8, hsv: its (h, w, 3) HSV, the
+        window's corner at (x0, y0) px in the image.
+        The centroid is taken over the largest connected blob of ``clean`` in CAMSHIFT's
+        window (so a look-alike touching the window does not pull it) with each pixel weighted by its
         saturation, ramping from the model's lower bound to the blob's median: edge
         pixels, part marker and part background, count in proportion. A binary mask would
         lose more of the marker's shaded side than of its lit side (mixed with the
         background, dark pixels desaturate sooner) and bias the centre towards the light.
         """
         h, w = mask.shape
-        p = t.uv + t.vel - (x0, y0)
-        px, py = p.tolist()  # Python floats: numpy scalar arithmetic costs ~10x more
+        (ux, uy), (vx, vy) = t.uv.tolist(), t.vel.tolist()  # Python floats: numpy scalars cost ~10x
+        px, py = ux + vx - x0, uy + vy - y0
         r = t.radius * 1.6 + 1
         wx0, wy0 = max(int(px - r), 0), max(int(py - r), 0)
         wx1, wy1 = min(int(px + r) + 2, w), min(int(py + r) + 2, h)
@@ -268,45 +263,17 @@ class MultiMarkerTracker:
             return None
         cx0, cy0 = max(cx - 2, 0), max(cy - 2, 0)
         cx1, cy1 = min(cx + cw + 2, w), min(cy + ch + 2, h)
-        sub = mask[cy0:cy1, cx0:cx1]
-        kern = _KERNELS[3 if t.radius < 6 else 5 if t.radius < 9 else 7] if (t.area > 0 and self.cfg.open_spurs) else None
-        if kern is not None:
-            # Thin look-alikes (stripes, cables of the marker's colour) touching the marker
-            # are cut by an opening when choosing the blob; the blob's own edge pixels are
-            # restored below (an opening alone would nibble the disc's outline).
-            full = sub
-            sub = cv2.morphologyEx(sub, cv2.MORPH_OPEN, kern)
-        n, lab, stats, cents = cv2.connectedComponentsWithStats(sub, connectivity=8)
-        if n < 2:
+        pc = (px - cx0, py - cy0)  # the prediction in crop coordinates
+        picked = self._pick_blob(t, clean[cy0:cy1, cx0:cx1], pc)
+        if picked is None:
             return None
-        areas = stats[1:, cv2.CC_STAT_AREA]
-        need = max(self.cfg.min_pixels, self.cfg.min_area_fraction * t.area)
-        if n == 2:
-            if areas[0] < need:
-                return None
-            best = 1
-        else:
-            ok = np.nonzero(areas >= need)[0]
-            if len(ok) == 0:
-                return None
-            if len(ok) > 1 and t.area > 0:
-                # Several blobs: the one nearest the prediction among the sizeable ones.
-                big = ok[areas[ok] >= 0.25 * t.area]
-                ok = big if len(big) else ok
-                cxy = cents[1 + ok] - (p - (cx0, cy0))
-                best = 1 + int(ok[np.argmin(np.hypot(cxy[:, 0], cxy[:, 1]))])
-            else:
-                best = 1 + int(ok[np.argmax(areas[ok])])
-        area = float(stats[best, cv2.CC_STAT_AREA])
+        lab, best, (bx, by, bw, bh, area) = picked
         sel8 = cv2.compare(lab, best, cv2.CMP_EQ)
-        if kern is not None:
-            sel8 = cv2.bitwise_and(cv2.dilate(sel8, _KERNELS[3]), full)
-            area = float(cv2.countNonZero(sel8))
+        area = float(area)
         S = np.ascontiguousarray(hsv[cy0:cy1, cx0:cx1, 1])  # one copy, not one per cv2 call
         ref = cv2.mean(S, sel8)[0]  # the blob's typical saturation
         wimg = cv2.bitwise_and(cv2.LUT(S, self._weight_lut(t.name, ref)), sel8)
-        bx, by, bw, bh = stats[best, :4].tolist()
-        bx, by = bx + cx0, by + cy0  # in crop coordinates
+        bx, by = bx + cx0, by + cy0  # in window coordinates
         H_img, W_img = self._size
         at_edge = ((bx == 0 and x0 > 0) or (by == 0 and y0 > 0)
                    or (bx + bw == w and x0 + w < W_img) or (by + bh == h and y0 + h < H_img))
@@ -316,8 +283,8 @@ class MultiMarkerTracker:
             # colour cannot separate them. Mean shift with a marker-sized disc from the
             # prediction gives a usable estimate; it is reported as predicted, not tracked.
             wgt = wimg.astype(np.float32)
-            yy, xx = np.mgrid[0:sub.shape[0], 0:sub.shape[1]].astype(np.float32)
-            c = p - (cx0, cy0)
+            yy, xx = np.mgrid[0:cy1 - cy0, 0:cx1 - cx0].astype(np.float32)
+            c = np.array(pc)
             for _ in range(3):
                 disc = ((xx - c[0]) ** 2 + (yy - c[1]) ** 2) <= (1.15 * t.radius) ** 2
                 ww = wgt * disc
@@ -326,15 +293,43 @@ class MultiMarkerTracker:
                 c = np.array([(ww * xx).sum() / ww.sum(), (ww * yy).sum() / ww.sum()])
             return np.array([x0 + cx0 + c[0], y0 + cy0 + c[1]]), area, (x0 + cx, y0 + cy, cw, ch), True
         mo = cv2.moments(wimg, False)
-        if mo["m00"] <= 0:
+        m00 = mo["m00"]
+        if m00 <= 0:
             return None
-        uv = np.array([x0 + cx0 + mo["m10"] / mo["m00"], y0 + cy0 + mo["m01"] / mo["m00"]])
+        ox, oy = x0 + cx0, y0 + cy0
+        uv = np.array((ox + mo["m10"] / m00, oy + mo["m01"] / m00))
         centre = self._circle_centre(t, sel8, area)
         t.centroid = None
         if centre is not None:
             t.centroid = uv
-            uv = np.array([x0 + cx0 + centre[0], y0 + cy0 + centre[1]])
+            uv = np.array((ox + centre[0], oy + centre[1]))
         return uv, area, (x0 + cx, y0 + cy, cw, ch), False
+
+    def _pick_blob(self, t: _Track, sub: np.ndarray, pc: tuple[float, float]):
+        """The marker's connected blob in CAMSHIFT's crop: (labels, label, (x, y, w, h,
+        area) px in the crop) or None. Blobs under ``need`` pixels are noise; of several
+        sizeable ones, the one nearest the prediction ``pc``."""
+        n, lab, stats, cents = cv2.connectedComponentsWithStats(sub, connectivity=8)
+        if n < 2:
+            return None
+        need = max(self.cfg.min_pixels, self.cfg.min_area_fraction * t.area)
+        if n == 2:
+            if stats[1, cv2.CC_STAT_AREA] < need:
+                return None
+            best = 1
+        else:
+            areas = stats[1:, cv2.CC_STAT_AREA]
+            ok = np.nonzero(areas >= need)[0]
+            if len(ok) == 0:
+                return None
+            if len(ok) > 1 and t.area > 0:
+                big = ok[areas[ok] >= 0.25 * t.area]
+                ok = big if len(big) else ok
+                cxy = cents[1 + ok] - pc
+                best = 1 + int(ok[np.argmin(np.hypot(cxy[:, 0], cxy[:, 1]))])
+            else:
+                best = 1 + int(ok[np.argmax(areas[ok])])
+        return lab, best, stats[best].tolist()
 
     @staticmethod
     def _circle_centre(t: _Track, blob: np.ndarray, area: float) -> tuple[float, float] | None:
@@ -903,22 +898,11 @@ class StereoMarkerTracker:
         from .stereo_match import rectify_pairs
 
         L, R = self.left, self.right
-        cl, cr = L.prepare(left), R.prepare(right)
-        # Both views' windows as bit planes of one 16-bit canvas: one neighbour search.
-        canv = [c[1] if c is not None else None for c in (cl, cr)]
-        if canv[0] is not None and canv[1] is not None:
-            h = max(canv[0].shape[0], canv[1].shape[0])
-            w = max(canv[0].shape[1], canv[1].shape[1])
-            both = np.zeros((h, w), np.uint16)
-            both[:canv[0].shape[0], :canv[0].shape[1]] = canv[0]
-            both[:canv[1].shape[0], :canv[1].shape[1]] |= canv[1].astype(np.uint16) << 8
-            clean = forward_neighbour_filter(both, L.cfg.min_extent)
-            L.finish(cl, (clean & 0xFF).astype(np.uint8))
-            R.finish(cr, (clean >> 8).astype(np.uint8))
-        else:
-            for tr_, c in ((L, cl), (R, cr)):
-                if c is not None:
-                    tr_.finish(c, forward_neighbour_filter(c[1], tr_.cfg.min_extent) if c[1] is not None else None)
+        wl, wr = L.windows(left), R.windows(right)
+        if wl or wr:
+            gl, gr = gate_windows([(left, L.gate_items(wl)), (right, R.gate_items(wr))], L.cfg.min_extent)
+            L.finish(wl, gl)
+            R.finish(wr, gr)
         self._recover_merged(left, right)
         lost_l = L.needing_search()
         lost_r = R.needing_search()

@@ -363,3 +363,36 @@ def test_stereo_device_stopping_mid_run_names_the_device(fake_capture_factory):
         stereo.read()
         with pytest.raises(StreamError, match="/dev/video1 stopped delivering frames at frame 2"):
             stereo.read()
+
+
+# ------------------------------------------------------------------------------ read-ahead
+
+
+def test_read_ahead_gives_the_same_pairs_and_the_same_end_as_the_source(tmp_path):
+    from handrecon.read_ahead import ReadAhead
+
+    left = write_video(tmp_path / "left.avi", 9)
+    right = write_video(tmp_path / "right.avi", 6)
+    with ReadAhead(open_stereo(str(left), str(right)), depth=2) as stereo:
+        pairs = []
+        with pytest.raises(EndOfStream) as info:
+            while True:
+                pairs.append(stereo.read())
+        assert [p.index for p in pairs] == list(range(6))
+        assert all(frame_value(p.left.image) == frame_value(p.right.image) == p.index for p in pairs)
+        assert (info.value.side, info.value.index, info.value.early) == ("right", 6, True)
+        with pytest.raises(EndOfStream):  # and again, not a hang
+            stereo.read()
+        assert stereo.left.name == str(left)  # the source's attributes show through
+
+
+def test_read_ahead_close_mid_take_stops_its_thread_and_closes_the_files(tmp_path):
+    from handrecon.read_ahead import ReadAhead
+
+    left = write_video(tmp_path / "left.avi", 30)
+    right = write_video(tmp_path / "right.avi", 30)
+    stereo = ReadAhead(open_stereo(str(left), str(right)), depth=2)
+    assert stereo.read().index == 0
+    stereo.close()  # the thread is blocked on a full queue here
+    assert not stereo._thread.is_alive()
+    assert stereo.source.left.closed and stereo.source.right.closed

@@ -1,0 +1,106 @@
+"""Colour gate and forward neighbour search of every marker's search window, both views,
+in one pass.
+
+Tracking touches only small windows (about 30 x 30 px each, ten per stereo pair), and an
+OpenCV call on such a window costs its fixed overhead (~7 us for ``cvtColor``), not its
+pixels. So the windows are copied side by side into one tile image, converted to HSV and
+gated by the colour model once, and the gated windows are then stacked as bit planes of
+one small canvas (marker k of view v on bit 8 v + k) for a single forward neighbour
+search. Every step is per pixel (HSV, look-up) or per bit plane (the neighbour search), so
+the result is exactly that of treating each window on its own.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .segment import forward_neighbour_filter
+
+Box = tuple[int, int, int, int]  # x0, y0, x1, y1 px, end exclusive
+
+_GAP = 4  # zero columns between windows in the strip: no morphology reaches across
+
+
+@dataclass
+class GatedWindow:
+    """One marker's window, views into shared strips: mask (h, w) uint8 0/255 after the
+    neighbour search; clean, the same with thin spurs opened away (the marker's blob
+    outline restored, see :func:`gate_windows`); hsv (h, w, 3) uint8 of the same pixels."""
+
+    mask: np.ndarray
+    clean: np.ndarray
+    hsv: np.ndarray
+
+
+def gate_windows(views: list[tuple[np.ndarray, list[tuple[int, list, Box | None, int]]]],
+                 min_extent: int) -> list[list[GatedWindow | None]]:
+    """Gate the windows of up to two views.
+
+    views: per view (bgr (H, W, 3) uint8, [(bit, hsv_boxes, box or None, k), ...]): the
+    window's marker, its bit plane (0-7) and its colour gate as HSV boxes (see
+    :func:`segment.hsv_boxes`); k the size of the elliptic opening that cuts spurs (thin
+    stripes of the marker's colour touching it) off its mask, 0 for none. After the
+    opening, pixels of the mask next to what survived are put back: the opening alone would
+    nibble the disc's outline, and the outline is what the centre estimate rests on.
+    Returns per view, per window, a :class:`GatedWindow` (None where the box was None).
+    """
+    if len(views) > 2:
+        raise ValueError("at most two views share a 16-bit canvas")
+    items = [(v, bit, hb, box, k) for v, (_, ws) in enumerate(views) for bit, hb, box, k in ws
+             if box is not None]
+    out: list[list[GatedWindow | None]] = [[None] * len(ws) for _, ws in views]
+    if not items:
+        return out
+    widths = [it[3][2] - it[3][0] for it in items]
+    heights = [it[3][3] - it[3][1] for it in items]
+    offs, a = [], 0
+    for w in widths:
+        offs.append(a)
+        a += w + _GAP
+    th, tw = max(heights), a
+    tile = np.empty((th, tw, 3), np.uint8)  # gaps and rows below a short window: never read
+    for (v, _, _, (x0, y0, x1, y1), _), a, w, h in zip(items, offs, widths, heights):
+        tile[:h, a:a + w] = views[v][0][y0:y1, x0:x1]
+    hsv = cv2.cvtColor(tile, cv2.COLOR_BGR2HSV)
+    # Both views' windows on one canvas: view v's markers on byte v of a 16-bit pixel.
+    canvas = np.zeros((th, max(widths), 2), np.uint8)
+    for (v, bit, hb, _, _), a, w, h in zip(items, offs, widths, heights):
+        win = hsv[:h, a:a + w]
+        m = cv2.inRange(win, *hb[0])
+        for lo, hi in hb[1:]:
+            m |= cv2.inRange(win, lo, hi)
+        canvas[:h, :w, v] |= m & np.uint8(1 << bit)
+    clean = forward_neighbour_filter(canvas.view(np.uint16)[:, :, 0], min_extent)
+    clean = clean.view(np.uint8).reshape(canvas.shape)
+    strip = np.zeros((th, tw), np.uint8)
+    for (v, bit, _, _, _), a, w, h in zip(items, offs, widths, heights):
+        strip[:h, a:a + w] = cv2.LUT(clean[:h, :w, v], _BIT_LUTS[bit])
+    opened = {}
+    for k in {it[4] for it in items} - {0}:
+        core = cv2.morphologyEx(strip, cv2.MORPH_OPEN, _ellipse(k))
+        opened[k] = cv2.bitwise_and(cv2.dilate(core, _ellipse(3)), strip)
+    j = 0
+    for v, (_, ws) in enumerate(views):
+        for i, (_, _, box, ks) in enumerate(ws):
+            if box is None:
+                continue
+            a, w, h = offs[j], widths[j], heights[j]
+            m = strip[:h, a:a + w]
+            out[v][i] = GatedWindow(m, opened[ks][:h, a:a + w] if ks else m, hsv[:h, a:a + w])
+            j += 1
+    return out
+
+
+# 0/255 masks straight from a plane of bits.
+_BIT_LUTS = [np.where(np.arange(256) & (1 << k), 255, 0).astype(np.uint8) for k in range(8)]
+_ELLIPSES: dict[int, np.ndarray] = {}
+
+
+def _ellipse(k: int) -> np.ndarray:
+    e = _ELLIPSES.get(k)
+    if e is None:
+        e = _ELLIPSES[k] = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+    return e
