@@ -43,10 +43,17 @@ import numpy as np
 
 from .colors import ColorModel
 from .marker_centre import fit_circle
+from .marker_template import Template, cut_template, find_template
 from .segment import channel_luts, forward_neighbour_filter, gate_bits, hsv_boxes, ring_fraction, skin_mask
 from .window_gate import gate_windows
 
 STATES = ("tracked", "predicted", "lost")
+# A pair's disparity stays a usable guess of where a marker is hiding for this many frames.
+_STALE_DISPARITY_FRAMES = 30
+_MIN_LOOK_SCORE = 0.8  # agreement with the marker's kept look (see find_template)
+# A ball looks the same however the finger turns it: only light and distance change its
+# look, so a kept look stays good for seconds (the score still checks every use).
+_LOOK_FRAMES = 150
 _KERNELS = {k: cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)) for k in (3, 5, 7)}
 
 
@@ -893,6 +900,7 @@ class StereoMarkerTracker:
         # last good pair: (l - r) rectified x px, frame, frames tracked in a row up to it
         self._disp: dict[str, tuple[float, int, int]] = {}
         self.recovered = 0  # marker-views recovered from a look-alike by the partner view
+        self._tpl: dict[tuple[bool, str], Template] = {}  # (is_left, name): last clean look
 
     def update(self, left: np.ndarray, right: np.ndarray) -> dict[str, StereoMarker]:
         from .stereo_match import rectify_pairs
@@ -918,8 +926,22 @@ class StereoMarkerTracker:
         for k, n in enumerate(self.names):
             if ok[k] and ol[n].state == "tracked" and orr[n].state == "tracked":
                 prev = self._disp.get(n)
-                streak = prev[2] + 1 if prev is not None and prev[1] == L.frame - 1 else 1
-                self._disp[n] = (float(lr[k, 0] - rr[k, 0]), L.frame, streak)
+                d = float(lr[k, 0] - rr[k, 0])
+                # The streak survives a gap (a look-alike over the marker) when the depth
+                # after it is the one before it.
+                gap = L.frame - prev[1] if prev is not None else 0
+                cont = prev is not None and (gap == 1 or (
+                    gap <= _STALE_DISPARITY_FRAMES
+                    and abs(d - prev[0]) <= max(1.0, 0.015 * abs(prev[0])) + 0.25 * (gap - 1)))
+                self._disp[n] = (d, L.frame, prev[2] + 1 if cont else 1)
+                for V, img, is_left in ((L, left, True), (R, right, False)):
+                    t = V.tracks[n]
+                    old = self._tpl.get((is_left, n))
+                    # Its own, settled look; renewed every few frames (it changes slowly).
+                    if (old is None or V.frame - old.frame >= 4) and not t.merged and 0.8 <= t.jump <= 1.25:
+                        tpl = cut_template(img, t.uv, t.radius, V.frame)
+                        if tpl is not None:
+                            self._tpl[(is_left, n)] = tpl
         out = {}
         for k, n in enumerate(self.names):
             a, b = ol[n], orr[n]
@@ -961,9 +983,12 @@ class StereoMarkerTracker:
             last = self._disp.get(n)
             # Only a fresh disparity of a pair held for a while predicts well (a marker just
             # out of an occlusion grows in both views and may sit at a new depth).
-            if last is None or L.frame - last[1] > 1 or last[2] < 3:
+            if last is None or last[2] < 3 or L.frame - last[1] > _STALE_DISPARITY_FRAMES:
                 continue
             a, b = L.tracks[n], R.tracks[n]
+            if L.frame - last[1] > 1:
+                self._recover_from_stale(n, left, right, last)
+                continue
             if a.uv is None or b.uv is None or a.state == "lost" or b.state == "lost":
                 continue
             ja, jb = abs(math.log(max(a.jump, 1e-3))), abs(math.log(max(b.jump, 1e-3)))
@@ -990,12 +1015,38 @@ class StereoMarkerTracker:
                     self.recovered += 1
                 break
 
+    def _recover_from_stale(self, n: str, left: np.ndarray, right: np.ndarray, last) -> None:
+        """The marker is tracked cleanly in one view but has been predicted or lost in the
+        other for a few frames (its look-alike still over it there, or CAMSHIFT lost it
+        while both views were disturbed): look for its look on the partner's row at the
+        last good disparity, with a tolerance growing with that disparity's age (the hand
+        moves in depth meanwhile)."""
+        age = self.left.frame - last[1]
+        for V, P, is_left in ((self.left, self.right, True), (self.right, self.left, False)):
+            tv, tp = V.tracks[n], P.tracks[n]
+            if (tp.state != "tracked" or tp.merged or not 0.8 <= tp.jump <= 1.25
+                    or tv.state == "tracked" or tv.area_prev <= 0):
+                continue
+            prect = (self.rect.right if is_left else self.rect.left)(tp.uv)[0]
+            uv = self._search_on_row(V, n, left if is_left else right, prect, last[0], is_left, age)
+            if uv is not None:
+                tv.uv, tv.last_seen = uv, uv.copy()
+                tv.vel = np.zeros(2)
+                tv.state, tv.missing, tv.seen_frame = "tracked", 0, V.frame
+                tv.area = tv.area_prev
+                r = tv.radius
+                tv.window = (int(uv[0] - r), int(uv[1] - r), int(2 * r) + 1, int(2 * r) + 1)
+                self.recovered += 1
+            return
+
     def _search_on_row(self, V: MultiMarkerTracker, n: str, bgr: np.ndarray, pr: np.ndarray,
-                       dl: float, is_left: bool) -> np.ndarray | None:
-        """Mean shift of a marker-sized disc on marker ``n``'s colour mask in view ``V``
-        (raw (H, W, 3) ``bgr``) from the partner's rectified point ``pr`` (2,) shifted by
-        the disparity ``dl`` (l - r, rectified px), each step put back on the partner's
-        row. Returns the raw pixel (2,) or None when the result fails the checks."""
+                       dl: float, is_left: bool, age: int = 1) -> np.ndarray | None:
+        """Marker ``n`` in view ``V`` (raw (H, W, 3) ``bgr``) near the partner's rectified
+        point ``pr`` (2,) shifted by the disparity ``dl`` (l - r, rectified px) of ``age``
+        frames ago, kept on the partner's row. Found by its look (see
+        :mod:`handrecon.marker_template`) when it matches, else, for a fresh disparity
+        only, by mean shift of a marker-sized disc on its colour mask. Returns the raw
+        pixel (2,) or None when the result fails the checks (colour, disparity, depth)."""
         rect = self.rect
         to_rect = rect.left if is_left else rect.right
         to_raw = rect.raw_left if is_left else rect.raw_right
@@ -1004,6 +1055,16 @@ class StereoMarkerTracker:
         c = to_raw(np.array([[x, row]]))[0]
         t = V.tracks[n]
         r = max(2.0, math.sqrt(t.area_prev / math.pi))
+        tpl = self._tpl.get((is_left, n))
+        found = None
+        if tpl is not None and V.frame - tpl.frame <= _LOOK_FRAMES:
+            found = find_template(bgr, tpl, c, int(max(4.0, 0.5 * r)) + 2, _MIN_LOOK_SCORE)
+        guided = found is not None and found[1] >= _MIN_LOOK_SCORE
+        if guided:
+            cr = to_rect(found[0])[0]
+            c = to_raw(np.array([[cr[0], row]]))[0]
+        elif age > 1:
+            return None  # an old disparity and nothing recognisable there
         H, W = bgr.shape[:2]
         half = 2.5 * r + 3
         x0, y0, x1, y1 = _clip_box(c[0] - half, c[1] - half, c[0] + half + 1, c[1] + half + 1, W, H)
@@ -1015,7 +1076,7 @@ class StereoMarkerTracker:
         # A disc a little smaller than the marker: centred on the marker it holds only
         # marker pixels, so the look-alike behind it pulls only once the disc is off-centre.
         rd = 0.9 * r
-        for _ in range(4):
+        for _ in range(0 if guided else 4):
             w = m * (((xx - c[0]) ** 2 + (yy - c[1]) ** 2) <= rd * rd)
             s = float(w.sum())
             if s <= 0:
@@ -1031,7 +1092,9 @@ class StereoMarkerTracker:
             return None
         cr = to_rect(c)[0]
         dnew = float(cr[0] - pr[0]) if is_left else float(pr[0] - cr[0])
-        if abs(dnew - dl) > max(1.0, 0.015 * abs(dl)):
+        # The hand moves in depth while the marker hides: 0.25 px of disparity a frame is
+        # about 35 mm/s at 45 cm.
+        if abs(dnew - dl) > max(1.0, 0.015 * abs(dl)) + 0.25 * (age - 1):
             return None
         others = [v[0] for m_, v in self._disp.items() if m_ != n and V.frame - v[1] <= 1]
         if len(others) >= 2:

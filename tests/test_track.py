@@ -260,11 +260,9 @@ def _blob_area_at(img: np.ndarray, model: ColorModel, name: str, uv) -> int:
     return int((lab == k).sum()) if k else 0
 
 
-def test_marker_merged_with_a_lookalike_in_one_view_is_tracked_through_its_partner() -> None:
-    """The index marker moves onto a big ball of its own colour far behind the hand. By
-    parallax they merge in the left view only; the right view tracks it cleanly. The left
-    view finds it on the partner's epipolar row at the marker's disparity, so the pair
-    stays tracked, close to the true centre, in every frame."""
+def _merge_scene():
+    """16 frames: the index marker moves onto a big ball of its own colour far behind the
+    hand; by parallax they merge in the left view only (from about frame 11)."""
     from handrecon.synth_scene import Occluder, hand_joints
 
     rig = StereoRig.make(seed=0)
@@ -279,6 +277,15 @@ def test_marker_merged_with_a_lookalike_in_one_view_is_tracked_through_its_partn
     model = model_from_picks(frames[0][0], {f: frames[0][2][f]["left"]["uv"] for f in FINGERS})
     ball.colour = pal["index"]
     frames, _ = _pose_frames(rig, shifts, [ball])
+    return rig, model, frames
+
+
+def test_marker_merged_with_a_lookalike_in_one_view_is_tracked_through_its_partner() -> None:
+    """The index marker moves onto a big ball of its own colour far behind the hand. By
+    parallax they merge in the left view only; the right view tracks it cleanly. The left
+    view finds it on the partner's epipolar row at the marker's disparity, so the pair
+    stays tracked, close to the true centre, in every frame."""
+    rig, model, frames = _merge_scene()
     tk = StereoMarkerTracker(model, Rectifier.from_rig(rig))
     merged = 0
     for k, (left, right, truth, _) in enumerate(frames):
@@ -293,3 +300,23 @@ def test_marker_merged_with_a_lookalike_in_one_view_is_tracked_through_its_partn
             for side, o in (("left", r.left), ("right", r.right)):
                 assert np.linalg.norm(np.subtract(o.uv, t[side]["uv_center"])) < 1.0, (k, side)
     assert merged >= 4
+
+
+def test_marker_lost_on_a_lookalike_comes_back_by_its_look() -> None:
+    """The same scene, with the left view made to lose the marker once it sits on the
+    look-alike (as CAMSHIFT does when both views are disturbed at once). Colour cannot
+    separate the two there, so a search by colour finds nothing it may accept; the
+    marker's look, kept from its clean frames, finds it on the partner's row within two
+    frames, tracked and within 0.6 px of the true centre."""
+    rig, model, frames = _merge_scene()
+    tk = StereoMarkerTracker(model, Rectifier.from_rig(rig))
+    back = None
+    for k, (left, right, truth, _) in enumerate(frames):
+        if k == 12:
+            tk.left.force_lost("index")
+        r = tk.update(left, right)["index"]
+        if k >= 12 and r.state == "tracked":
+            back = k if back is None else back
+            err = np.linalg.norm(np.subtract(r.left.uv, truth["index"]["left"]["uv_center"]))
+            assert err < 0.6, (k, err)
+    assert back is not None and back <= 14

@@ -1,0 +1,146 @@
+"""A marker's look in one view, kept from its last clean frame, to find it where colour
+cannot: in front of a same-coloured object.
+
+When a marker runs into a look-alike of its own colour the colour mask is one blob, and
+any centre taken from it (centroid, mean shift) slides towards the look-alike: 1-1.5 px
+on the synthetic takes, 4-5 mm of depth at 45 cm. The ball's shading (its highlight, the
+darker rim) still differs from the look-alike's, so a patch of the ball, cut from the last
+frame where it was tracked on its own and masked to its disc, is found again by normalised
+cross-correlation plus an image alignment, to ~0.1 px along the epipolar row.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+# The patch spans the ball out to its rim, where the shading changes fastest (what pins
+# the position); a round mask leaves out the background behind it, which moves.
+_HALF = 1.0
+_MASK = 0.85
+
+
+@dataclass
+class Template:
+    """patch: (2h+1, 2h+1, 3) uint8 BGR around the marker; offset: marker centre minus the
+    patch's centre pixel, px; frame: the tracker frame it was cut at; radius: the
+    marker's, px."""
+
+    patch: np.ndarray
+    offset: tuple[float, float]
+    frame: int
+    radius: float
+    _mask: np.ndarray | None = None
+    _grey: np.ndarray | None = None
+
+    @property
+    def mask(self) -> np.ndarray:
+        """(2h+1, 2h+1) uint8, 255 inside the ball (made on first use, like ``grey``: most
+        looks are cut every frame and never used)."""
+        if self._mask is None:
+            h = self.patch.shape[0] // 2
+            yy, xx = np.mgrid[-h:h + 1, -h:h + 1]
+            inside = (xx - self.offset[0]) ** 2 + (yy - self.offset[1]) ** 2 <= (_MASK * self.radius) ** 2
+            self._mask = np.where(inside, 255, 0).astype(np.uint8)
+        return self._mask
+
+    @property
+    def grey(self) -> np.ndarray:
+        if self._grey is None:
+            self._grey = cv2.cvtColor(self.patch, cv2.COLOR_BGR2GRAY)
+        return self._grey
+
+
+def cut_template(bgr: np.ndarray, uv, radius: float, frame: int) -> Template | None:
+    """The patch around raw pixel ``uv`` (x, y) of a marker of ``radius`` px, or None
+    near the image border or for a marker too small to have a look of its own."""
+    h = int(round(_HALF * radius))
+    if radius < 4.0:  # a few pixels carry no shading to recognise
+        return None
+    cx, cy = int(round(float(uv[0]))), int(round(float(uv[1])))
+    H, W = bgr.shape[:2]
+    if cx - h < 0 or cy - h < 0 or cx + h >= W or cy + h >= H:
+        return None
+    patch = bgr[cy - h:cy + h + 1, cx - h:cx + h + 1].copy()
+    return Template(patch, (float(uv[0]) - cx, float(uv[1]) - cy), frame, float(radius))
+
+
+def find_template(bgr: np.ndarray, tpl: Template, guess, search: int,
+                  refine_above: float = 0.0) -> tuple[np.ndarray, float] | None:
+    """Best match of ``tpl`` within ``search`` px of raw pixel ``guess`` (x, y): the
+    marker centre (2,) px, sub-pixel, and a score (-1..1, 1 = the same look); None when
+    the region leaves the image.
+
+    The score is the normalised correlation times the contrast agreement (the smaller of
+    the two patches' brightness spreads over the larger). Correlation alone is blind to
+    scale, and a patch of a bigger ball of the same colour, lit the same way, is a gentler
+    version of the same shading ramp: it correlates at 0.95 but has a third of the spread.
+    A change of light scales both patches alike and keeps the spread ratio. Matches
+    scoring under ``refine_above`` are not refined below a pixel (their callers reject
+    them; the refinement is the dear part)."""
+    h = tpl.patch.shape[0] // 2
+    gx, gy = int(round(float(guess[0]))), int(round(float(guess[1])))
+    H, W = bgr.shape[:2]
+    x0, y0 = gx - h - search, gy - h - search
+    x1, y1 = gx + h + search + 1, gy + h + search + 1
+    if x0 < 0 or y0 < 0 or x1 > W or y1 > H:
+        return None
+    # Grey: the shading is what tells the ball from a look-alike of its colour, and the
+    # masked correlation costs a third of the colour one.
+    a = tpl.grey
+    res = cv2.matchTemplate(cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2GRAY), a, cv2.TM_CCOEFF_NORMED,
+                            mask=tpl.mask)
+    _, score, _, (bx, by) = cv2.minMaxLoc(res)
+    if not math.isfinite(score):
+        return None
+    dx = _peak(res[by, bx - 1], res[by, bx], res[by, bx + 1]) if 0 < bx < res.shape[1] - 1 else 0.0
+    dy = _peak(res[by - 1, bx], res[by, bx], res[by + 1, bx]) if 0 < by < res.shape[0] - 1 else 0.0
+    ox, oy = x0 + bx, y0 + by
+    n = tpl.patch.shape[0]
+    m = tpl.mask
+    s_tpl = float(cv2.meanStdDev(a, mask=m)[1][0, 0])
+    s_img = float(cv2.meanStdDev(cv2.cvtColor(bgr[oy:oy + n, ox:ox + n], cv2.COLOR_BGR2GRAY), mask=m)[1][0, 0])
+    score *= min(s_tpl, s_img) / max(s_tpl, s_img, 1e-6)
+    if score >= refine_above:
+        # The correlation peak of a smooth ball is flat: interpolating it locks towards
+        # whole pixels by up to 0.3 px. A few Gauss-Newton steps of the image alignment
+        # (ECC, shift only) on the masked patch take it to the sub-pixel shift.
+        fine = _align(tpl, bgr, ox, oy, dx, dy)
+        if fine is not None:
+            dx, dy = fine
+    uv = np.array([ox + dx + h + tpl.offset[0], oy + dy + h + tpl.offset[1]])
+    return uv, float(score)
+
+
+def _align(tpl: Template, bgr: np.ndarray, ox: int, oy: int, dx: float, dy: float) -> tuple[float, float] | None:
+    """Sub-pixel shift (dx, dy) of the patch at (ox, oy) + (dx, dy) by ECC, or None."""
+    n = tpl.patch.shape[0]
+    H, W = bgr.shape[:2]
+    if ox - 1 < 0 or oy - 1 < 0 or ox + n + 1 > W or oy + n + 1 > H:
+        return None
+    a = tpl.grey
+    # One pixel of margin so the shifted patch stays inside what is compared.
+    b = cv2.cvtColor(bgr[oy - 1:oy + n + 1, ox - 1:ox + n + 1], cv2.COLOR_BGR2GRAY)
+    warp = np.array([[1.0, 0.0, dx + 1.0], [0.0, 1.0, dy + 1.0]], np.float32)
+    try:
+        _, warp = cv2.findTransformECCWithMask(
+            a, b, tpl.mask, np.full(b.shape, 255, np.uint8), warp, cv2.MOTION_TRANSLATION,
+            (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 1e-4), 1)
+    except cv2.error:
+        return None
+    fx, fy = float(warp[0, 2]) - 1.0, float(warp[1, 2]) - 1.0
+    if not (abs(fx - dx) <= 1.0 and abs(fy - dy) <= 1.0):
+        return None  # wandered off: keep the correlation's estimate
+    return fx, fy
+
+
+def _peak(a: float, b: float, c: float) -> float:
+    """Sub-pixel offset of the maximum through the scores at -1, 0, +1: a Gaussian's (a
+    parabola through the logarithms; the correlation peak is bell-shaped, and a parabola
+    through the scores themselves pulls towards the nearer pixel by up to 0.3 px)."""
+    a, b, c = (math.log(max(float(v), 1e-6)) for v in (a, b, c))
+    d = a - 2.0 * b + c
+    return 0.0 if d >= 0 else max(-0.5, min(0.5, 0.5 * (a - c) / d))
