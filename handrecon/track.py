@@ -48,6 +48,7 @@ from .segment import channel_luts, forward_neighbour_filter, gate_bits, hsv_boxe
 from .window_gate import gate_windows
 
 STATES = ("tracked", "predicted", "lost")
+_WHOLE_FOR = 30  # frames a whole disc that keeps its size is taken as whole without a fit
 # A pair's disparity stays a usable guess of where a marker is hiding for this many frames.
 _STALE_DISPARITY_FRAMES = 30
 _MIN_LOOK_SCORE = 0.8  # agreement with the marker's kept look (see find_template)
@@ -118,6 +119,7 @@ class _Track:
     window: tuple[int, int, int, int] = (0, 0, 0, 0)
     last_seen: np.ndarray | None = None  # last tracked position, kept while lost
     r_fit: float | None = None  # marker radius px from recent circle fits
+    whole: tuple[int, float] | None = None  # (frame, area px) of its last clearly whole disc
     centroid: np.ndarray | None = None  # this frame's centroid when uv is a circle's centre
     fit_misses: int = 0
     seen_frame: int = -10**9  # tracker frame count when last tracked
@@ -305,7 +307,7 @@ class MultiMarkerTracker:
             return None
         ox, oy = x0 + cx0, y0 + cy0
         uv = np.array((ox + mo["m10"] / m00, oy + mo["m01"] / m00))
-        centre = self._circle_centre(t, sel8, area)
+        centre = self._circle_centre(t, sel8, area, self.frame)
         t.centroid = None
         if centre is not None:
             t.centroid = uv
@@ -339,10 +341,18 @@ class MultiMarkerTracker:
         return lab, best, stats[best].tolist()
 
     @staticmethod
-    def _circle_centre(t: _Track, blob: np.ndarray, area: float) -> tuple[float, float] | None:
+    def _circle_centre(t: _Track, blob: np.ndarray, area: float, frame: int) -> tuple[float, float] | None:
         """The ball's centre from a circle fit when its disc is partly hidden (see
-        :mod:`handrecon.marker_centre`), else None (the weighted centroid stands)."""
+        :mod:`handrecon.marker_centre`), else None (the weighted centroid stands).
+
+        A disc found clearly whole (4 % over the hidden threshold) a few frames ago that
+        has kept its size since is still whole: something coming in front takes pixels
+        away, something of its colour touching it adds some. That spares the fit, the
+        dearest step of tracking, for a quarter to a third of the blobs.
+        """
         if area < math.pi * 4.0 ** 2:  # too small for an outline worth fitting
+            return None
+        if t.whole is not None and frame - t.whole[0] < _WHOLE_FOR and 0.98 <= area / t.whole[1] <= 1.06:
             return None
         fit = fit_circle(blob, t.r_fit)
         if fit is None:
@@ -354,7 +364,9 @@ class MultiMarkerTracker:
         t.fit_misses = 0
         t.r_fit = r if t.r_fit is None else 0.8 * t.r_fit + 0.2 * r
         # An unhidden disc is better served by the centroid of all its pixels.
-        return (cx, cy) if area < 0.92 * math.pi * (r + 0.5) ** 2 else None
+        disc = math.pi * (r + 0.5) ** 2
+        t.whole = (frame, area) if area >= 0.96 * disc else None
+        return (cx, cy) if area < 0.92 * disc else None
 
     def _weight_lut(self, name: str, ref: float) -> np.ndarray:
         """(256,) uint8 saturation -> weight: 13 at the model's lower bound, 255 from ``ref``
@@ -442,7 +454,7 @@ class MultiMarkerTracker:
             if t.last_seen is None or age > 30:
                 box = hand
                 break
-            e = r * (5 + 2.0 * age) + pad
+            e = r * (5 + 1.0 * age) + pad
             b = (t.last_seen[0] - e, t.last_seen[1] - e, t.last_seen[0] + e + 1, t.last_seen[1] + e + 1)
             box = b if box is None else (min(box[0], b[0]), min(box[1], b[1]), max(box[2], b[2]), max(box[3], b[3]))
         lim = hand
@@ -456,10 +468,12 @@ class MultiMarkerTracker:
             return (0, 0, 0, 0)
         return (x0, y0, x1 - x0, y1 - y0)
 
-    def candidates(self, bgr: np.ndarray, names: list[str],
-                   margin: float = 0.0) -> dict[str, list[Candidate]]:
-        """Compact blobs of each named marker's cleaned mask (see :meth:`search_region`)."""
-        region = self.search_region(bgr, names, margin)
+    def candidates(self, bgr: np.ndarray, names: list[str], margin: float = 0.0,
+                   region: tuple[int, int, int, int] | None = None) -> dict[str, list[Candidate]]:
+        """Compact blobs of each named marker's cleaned mask in ``region`` (x, y, w, h), by
+        default :meth:`search_region`'s."""
+        if region is None:
+            region = self.search_region(bgr, names, margin)
         if region is None:
             self.full_searches += 1
         return find_candidates(bgr, self.model, names, self.lut, self.cfg, region)
@@ -1134,6 +1148,42 @@ class StereoMarkerTracker:
                 out.append(float(l[0] - r[0]) * self.rect.max_disparity_sign())
         return out
 
+    def _band(self, lost: list[str], lost_other: list[str], is_left: bool,
+              dref: float | None) -> tuple[int, int, int, int] | None:
+        """Where to search one view when every marker it lost is held by the other view:
+        the box (x, y, w, h) px around each one's epipolar row over the disparities the
+        pairing below can accept (the hand's, within 35 %), or None (the usual region).
+        A search of the usual region finds the look-alikes all over the room, each paid
+        for at full resolution, only for the pairing to drop them."""
+        if not lost or not dref or any(n in lost_other for n in lost):
+            return None
+        V = self.left if is_left else self.right
+        P = self.right if is_left else self.left
+        to_raw = self.rect.raw_left if is_left else self.rect.raw_right
+        rect_p = self.rect.right if is_left else self.rect.left
+        sign = self.rect.max_disparity_sign()
+        H, W = V._size
+        box = None
+        for n in lost:
+            tp = P.tracks[n]
+            if tp.uv is None or tp.state == "lost":
+                return None
+            pu = rect_p(tp.uv)[0]
+            r = max(V.tracks[n].radius, tp.radius)
+            row = self.row_tol + 2.0  # the pairing's row tolerance, and a little
+            ends = []
+            for d in (0.6 * abs(dref), 1.45 * abs(dref)):
+                x = pu[0] + sign * d if is_left else pu[0] - sign * d
+                ends += [[x, pu[1] - row], [x, pu[1] + row]]
+            q = to_raw(np.array(ends, float))
+            pad = 1.5 * r + 4  # the whole blob around a centre on the band
+            b = (q[:, 0].min() - pad, q[:, 1].min() - pad, q[:, 0].max() + pad, q[:, 1].max() + pad)
+            box = b if box is None else (min(box[0], b[0]), min(box[1], b[1]), max(box[2], b[2]), max(box[3], b[3]))
+        x0, y0, x1, y1 = _clip_box(*box, W, H)
+        if x1 - x0 < 2 or y1 - y0 < 2:
+            return (0, 0, 0, 0)
+        return (x0, y0, x1 - x0, y1 - y0)
+
     def _acquire(self, left, right, lost_l, lost_r) -> None:
         L, R = self.left, self.right
         disp_known = self._disparities()
@@ -1141,8 +1191,8 @@ class StereoMarkerTracker:
         # A re-found pair's disparity may differ from the hand's by up to ~35 % (the depth
         # test below): its blob may lie that much further from the hand in either view.
         margin = 0.4 * abs(dref) if dref else 0.0
-        cl = L.candidates(left, lost_l, margin) if lost_l else {}
-        cr = R.candidates(right, lost_r, margin) if lost_r else {}
+        cl = L.candidates(left, lost_l, margin, self._band(lost_l, lost_r, True, dref)) if lost_l else {}
+        cr = R.candidates(right, lost_r, margin, self._band(lost_r, lost_l, False, dref)) if lost_r else {}
         tol = self.row_tol + 1.5
         sign = self.rect.max_disparity_sign()
 

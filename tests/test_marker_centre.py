@@ -47,3 +47,25 @@ def test_whole_ball_and_refusals():
     bar = np.zeros((40, 40), np.uint8)
     bar[18:22, 2:38] = 255
     assert fit_circle(bar) is None
+
+
+def test_tracker_fits_a_ball_again_as_soon_as_it_starts_to_hide(monkeypatch):
+    """A disc found whole is taken as whole without a new fit while its size holds, and
+    fitted again (its centre, not its centroid) the frame something covers part of it."""
+    import handrecon.track as track_mod
+    from handrecon.track import MultiMarkerTracker, _Track
+
+    calls = []
+    real = track_mod.fit_circle
+    monkeypatch.setattr(track_mod, "fit_circle", lambda *a: calls.append(1) or real(*a))
+    t = _Track("index", 0)
+    c, r = (23.3, 22.7), 11.0
+    whole = _disc(c, r)
+    area = float(np.count_nonzero(whole))
+    centre = MultiMarkerTracker._circle_centre
+    assert centre(t, whole, area, 1) is None and len(calls) == 1  # whole: the centroid stands
+    assert centre(t, whole, area, 2) is None and len(calls) == 1  # still whole: no fit
+    hidden = _disc(c, r, cut=c[1] + 0.45 * r)
+    got = centre(t, hidden, float(np.count_nonzero(hidden)), 3)
+    assert len(calls) == 2 and got is not None
+    assert np.hypot(got[0] - c[0], got[1] - c[1]) < 0.35

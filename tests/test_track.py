@@ -320,3 +320,36 @@ def test_marker_lost_on_a_lookalike_comes_back_by_its_look() -> None:
             err = np.linalg.norm(np.subtract(r.left.uv, truth["index"]["left"]["uv_center"]))
             assert err < 0.6, (k, err)
     assert back is not None and back <= 14
+
+
+def test_marker_lost_in_one_view_is_searched_on_its_epipolar_row_only(monkeypatch) -> None:
+    """The right view loses the ring marker while the left view holds it: it is searched
+    for only in a band around its epipolar row over the hand's disparities (not the whole
+    hand's surroundings, where every look-alike would be measured), and found there."""
+    import handrecon.track as track_mod
+
+    rig = StereoRig.make(seed=2)
+    frames, _ = _pose_frames(rig, [np.zeros(3)] * 4, [])
+    model = model_from_picks(frames[0][0], {f: frames[0][2][f]["left"]["uv"] for f in FINGERS})
+    tk = StereoMarkerTracker(model, Rectifier.from_rig(rig))
+    regions = []
+    real = track_mod.find_candidates
+
+    def spy(bgr, model_, names, lut=None, cfg=None, region=None, *a, **k):
+        if names == ["ring"]:
+            regions.append(region)
+        return real(bgr, model_, names, lut, cfg, region, *a, **k)
+
+    monkeypatch.setattr(track_mod, "find_candidates", spy)
+    for k, (left, right, truth, _) in enumerate(frames):
+        if k == 2:
+            tk.right.force_lost("ring")
+        res = tk.update(left, right)
+    assert res["ring"].state == "tracked"
+    assert np.linalg.norm(np.subtract(res["ring"].right.uv, truth["ring"]["right"]["uv"])) < 1.0
+    assert regions, "the right view searched for the ring marker"
+    x, y, w, h = regions[0]
+    H, W = frames[0][1].shape[:2]
+    assert h < 0.25 * H and w * h < 0.1 * W * H  # a band, not the hand's surroundings
+    ry = truth["ring"]["right"]["uv"][1]
+    assert y <= ry <= y + h
