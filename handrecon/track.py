@@ -13,7 +13,8 @@ Per view, every frame:
    point is the sub-pixel centroid (binary moments) of the marker's pixels in CAMSHIFT's
    final window.
 4. States: ``tracked`` (found this frame); ``predicted`` (not found: carried forward by a
-   constant-velocity prediction, the search window growing each frame); ``lost`` after
+   constant-velocity prediction, the search window a radius larger for each of the
+   first two missed frames; beyond that the searches below take over); ``lost`` after
    ``lost_after`` missed frames (no value; searched for every frame until found).
 
 Searches beyond the windows (the first frame, re-acquisition) look at connected blobs of
@@ -228,7 +229,7 @@ class MultiMarkerTracker:
                 continue
             (ux, uy), (vx, vy) = t.uv.tolist(), t.vel.tolist()
             px, py = ux + vx, uy + vy
-            half = (scale + min(t.missing, 4)) * t.radius + 0.25 * math.hypot(vx, vy) + 3
+            half = (scale + min(t.missing, 2)) * t.radius + 0.25 * math.hypot(vx, vy) + 3
             x0, y0 = max(int(px - half), ox0), max(int(py - half), oy0)
             x1, y1 = min(int(px + half) + 2, ox1), min(int(py + half) + 2, oy1)
             out.append((t, (x0, y0, x1, y1) if x1 - x0 >= 2 and y1 - y0 >= 2 else None))
