@@ -1149,14 +1149,28 @@ class StereoMarkerTracker:
                 out.append(float(l[0] - r[0]) * self.rect.max_disparity_sign())
         return out
 
-    def _band(self, lost: list[str], lost_other: list[str], is_left: bool,
-              dref: float | None) -> tuple[int, int, int, int] | None:
-        """Where to search one view when every marker it lost is held by the other view:
-        the box (x, y, w, h) px around each one's epipolar row over the disparities the
-        pairing below can accept (the hand's, within 35 %), or None (the usual region).
-        A search of the usual region finds the look-alikes all over the room, each paid
-        for at full resolution, only for the pairing to drop them."""
-        if not lost or not dref or any(n in lost_other for n in lost):
+    def _view_candidates(self, bgr: np.ndarray, lost: list[str], lost_other: list[str], is_left: bool,
+                         dref: float | None, margin: float) -> dict[str, list[Candidate]]:
+        """Candidates in one view for the markers it lost: those the other view holds on
+        their epipolar bands (:meth:`_band`), the rest in the usual region."""
+        V = self.left if is_left else self.right
+        held = [n for n in lost if n not in lost_other]
+        rest = [n for n in lost if n in lost_other]
+        band = self._band(held, is_left, dref) if held else None
+        if band is None:
+            return V.candidates(bgr, lost, margin) if lost else {}
+        out = V.candidates(bgr, held, margin, band)
+        if rest:
+            out.update(V.candidates(bgr, rest, margin))
+        return out
+
+    def _band(self, lost: list[str], is_left: bool, dref: float | None) -> tuple[int, int, int, int] | None:
+        """Where to search one view for markers the other view holds: the box (x, y, w, h)
+        px around each one's epipolar row over the disparities the pairing below can accept
+        (the hand's, within 35 %), or None (the usual region). A search of the usual region
+        finds the look-alikes all over the room, each paid for at full resolution, only for
+        the pairing to drop them."""
+        if not lost or not dref:
             return None
         V = self.left if is_left else self.right
         P = self.right if is_left else self.left
@@ -1192,8 +1206,8 @@ class StereoMarkerTracker:
         # A re-found pair's disparity may differ from the hand's by up to ~35 % (the depth
         # test below): its blob may lie that much further from the hand in either view.
         margin = 0.4 * abs(dref) if dref else 0.0
-        cl = L.candidates(left, lost_l, margin, self._band(lost_l, lost_r, True, dref)) if lost_l else {}
-        cr = R.candidates(right, lost_r, margin, self._band(lost_r, lost_l, False, dref)) if lost_r else {}
+        cl = self._view_candidates(left, lost_l, lost_r, True, dref, margin)
+        cr = self._view_candidates(right, lost_r, lost_l, False, dref, margin)
         tol = self.row_tol + 1.5
         sign = self.rect.max_disparity_sign()
 
