@@ -69,10 +69,10 @@ def cut_template(bgr: np.ndarray, uv, radius: float, frame: int) -> Template | N
 
 
 def find_template(bgr: np.ndarray, tpl: Template, guess, search: int,
-                  refine_above: float = 0.0) -> tuple[np.ndarray, float] | None:
-    """Best match of ``tpl`` within ``search`` px of raw pixel ``guess`` (x, y): the
-    marker centre (2,) px, sub-pixel, and a score (-1..1, 1 = the same look); None when
-    the region leaves the image.
+                  refine_above: float = 0.0, search_y: int | None = None) -> tuple[np.ndarray, float] | None:
+    """Best match of ``tpl`` within ``search`` px (``search_y`` vertically, default the
+    same) of raw pixel ``guess`` (x, y): the marker centre (2,) px, sub-pixel, and a
+    score (-1..1, 1 = the same look); None when the region leaves the image.
 
     The score is the normalised correlation times the contrast agreement (the smaller of
     the two patches' brightness spreads over the larger). Correlation alone is blind to
@@ -84,8 +84,9 @@ def find_template(bgr: np.ndarray, tpl: Template, guess, search: int,
     h = tpl.patch.shape[0] // 2
     gx, gy = int(round(float(guess[0]))), int(round(float(guess[1])))
     H, W = bgr.shape[:2]
-    x0, y0 = gx - h - search, gy - h - search
-    x1, y1 = gx + h + search + 1, gy + h + search + 1
+    sy = search if search_y is None else search_y
+    x0, y0 = gx - h - search, gy - h - sy
+    x1, y1 = gx + h + search + 1, gy + h + sy + 1
     if x0 < 0 or y0 < 0 or x1 > W or y1 > H:
         return None
     # Grey: the shading is what tells the ball from a look-alike of its colour, and the

@@ -788,17 +788,21 @@ def choose_mono(tr: MultiMarkerTracker, cands: dict[str, list[Candidate]]) -> di
             age = tr.frame - t.seen_frame
             # Recently seen: it cannot have gone far (a look-alike elsewhere is not it).
             near = r * (5 + 2.0 * age) if age <= 30 else np.inf
+            reach_n = reach
             if t.last_seen is None and n in seeds:
                 # Never seen yet: where the tuning frame's layout puts it, moved with the
-                # markers already found (the hand in the start pose).
+                # markers already found (the hand in the start pose). That bounds it more
+                # tightly than the reach from the others (which a thumb, the one apart,
+                # may exceed).
                 shift = [known[m] - seeds[m] for m in known if m in seeds]
                 if shift:
                     ref = seeds[n] + np.median(np.array(shift), axis=0)
                     near = 6.0 * r
+                    reach_n = np.inf
             others = [p for m, p in known.items() if m != n and tr.tracks[m].state == "tracked"]
             for c in plausible(cs, r):
                 d_hand = float(np.linalg.norm(c.uv - centre))
-                if d_hand > reach or float(np.linalg.norm(c.uv - ref)) > near:
+                if d_hand > reach_n or float(np.linalg.norm(c.uv - ref)) > near:
                     continue
                 # A pixel is one marker: a blob on top of another tracked marker (a shaded
                 # edge of a neighbouring hue) is not this one.
@@ -996,13 +1000,20 @@ class StereoMarkerTracker:
         L, R = self.left, self.right
         for n in self.names:
             last = self._disp.get(n)
-            # Only a fresh disparity of a pair held for a while predicts well (a marker just
-            # out of an occlusion grows in both views and may sit at a new depth).
-            if last is None or last[2] < 3 or L.frame - last[1] > _STALE_DISPARITY_FRAMES:
+            if last is None or L.frame - last[1] > _STALE_DISPARITY_FRAMES:
+                self._recover_by_partner_look(n, left, right)
                 continue
+            # Only a fresh disparity of a pair held for a while predicts well (a marker just
+            # out of an occlusion grows in both views and may sit at a new depth); a young
+            # one, only where the marker's look confirms it.
+            look_only = last[2] < 3
             a, b = L.tracks[n], R.tracks[n]
+            both_bad = (a.state != "tracked" or a.merged) and (b.state != "tracked" or b.merged)
+            if both_bad and not look_only and self._recover_both_by_look(n, left, right, last):
+                continue
             if L.frame - last[1] > 1:
-                self._recover_from_stale(n, left, right, last)
+                if not look_only:
+                    self._recover_from_stale(n, left, right, last)
                 continue
             if a.uv is None or b.uv is None or a.state == "lost" or b.state == "lost":
                 continue
@@ -1022,13 +1033,87 @@ class StereoMarkerTracker:
                 grew = bad and (tv.jump >= 1.35 or jv > jp + 0.1)
                 if not (tv.merged or (tv.state == "tracked" and grew)):
                     continue
-                uv = self._search_on_row(V, n, left if is_left else right, prect, dl, is_left)
+                uv = self._search_on_row(V, n, left if is_left else right, prect, dl, is_left,
+                                         need_look=look_only)
                 if uv is not None:
                     tv.uv, tv.last_seen = uv, uv.copy()
                     tv.state, tv.missing, tv.seen_frame = "tracked", 0, V.frame
                     tv.area = tv.area_prev  # the look-alike's pixels are not the marker's
                     self.recovered += 1
                 break
+
+    def _recover_both_by_look(self, n: str, left: np.ndarray, right: np.ndarray, last) -> bool:
+        """Neither view holds the marker cleanly (it passes in front of objects of its
+        colour in both): find its look in each view near the prediction, and take the pair
+        when both match, their rows agree and the depth is about the last one. True when
+        recovered."""
+        L, R = self.left, self.right
+        a, b = L.tracks[n], R.tracks[n]
+        if a.uv is None or b.uv is None:
+            return False
+        tl, tr_ = self._tpl.get((True, n)), self._tpl.get((False, n))
+        if tl is None or tr_ is None or L.frame - min(tl.frame, tr_.frame) > _LOOK_FRAMES:
+            return False
+        found = []
+        for V, t, tpl, bgr in ((L, a, tl, left), (R, b, tr_, right)):
+            search = int(max(4.0, 0.5 * t.radius + float(np.hypot(*t.vel)))) + 2
+            f = find_template(bgr, tpl, t.uv, search, _MIN_LOOK_SCORE)
+            if f is None or f[1] < _MIN_LOOK_SCORE:
+                return False
+            found.append(f[0])
+        lr, rr = self.rect.left(found[0])[0], self.rect.right(found[1])[0]
+        age = L.frame - last[1]
+        d = float(lr[0] - rr[0])
+        if abs(float(lr[1] - rr[1])) > self.row_tol or abs(d - last[0]) > max(1.0, 0.015 * abs(last[0])) + 0.25 * (age - 1):
+            return False
+        for V, t, uv in ((L, a, found[0]), (R, b, found[1])):
+            t.uv, t.last_seen = uv, uv.copy()
+            t.state, t.missing, t.seen_frame = "tracked", 0, V.frame
+            t.area = t.area_prev if t.area_prev > 0 else t.area
+        self.recovered += 2
+        return True
+
+    def _recover_by_partner_look(self, n: str, left: np.ndarray, right: np.ndarray) -> None:
+        """A marker one view holds and the other has not paired for a long while (or
+        ever): typically, there, it sits inside a large object of its colour, which no
+        blob search can take it out of. Its look in the holding view is searched for on
+        its epipolar row in the other, over the disparities the rest of the hand allows
+        (the two views see the ball from a few degrees apart: the same look)."""
+        disp = self._disparities()
+        if len(disp) < 2:
+            return
+        dref = float(np.median(disp))
+        for V, P, is_left in ((self.left, self.right, True), (self.right, self.left, False)):
+            tv, tp = V.tracks[n], P.tracks[n]
+            if tp.state != "tracked" or tp.merged or tv.state == "tracked":
+                continue
+            tpl = cut_template(right if is_left else left, tp.uv, tp.radius, P.frame)
+            if tpl is None:
+                return
+            prect = (self.rect.right if is_left else self.rect.left)(tp.uv)[0]
+            sign = self.rect.max_disparity_sign()
+            x = prect[0] + sign * dref if is_left else prect[0] - sign * dref
+            to_raw = self.rect.raw_left if is_left else self.rect.raw_right
+            guess = to_raw(np.array([[x, prect[1]]]))[0]
+            bgr = left if is_left else right
+            found = find_template(bgr, tpl, guess, int(0.35 * abs(dref)) + 2, _MIN_LOOK_SCORE,
+                                  search_y=int(self.row_tol) + 3)
+            if found is None or found[1] < _MIN_LOOK_SCORE:
+                return
+            self._tpl[(not is_left, n)] = tpl
+            V.tracks[n].area_prev = V.tracks[n].area_prev or tp.area
+            d_rect = (self.rect.left if is_left else self.rect.right)(found[0])[0]
+            d = float(d_rect[0] - prect[0]) if is_left else float(prect[0] - d_rect[0])
+            uv = self._search_on_row(V, n, bgr, prect, d, is_left)
+            if uv is not None:
+                tv.uv, tv.last_seen = uv, uv.copy()
+                tv.vel = np.zeros(2)
+                tv.state, tv.missing, tv.seen_frame = "tracked", 0, V.frame
+                tv.area = tp.area
+                r = tv.radius
+                tv.window = (int(uv[0] - r), int(uv[1] - r), int(2 * r) + 1, int(2 * r) + 1)
+                self.recovered += 1
+            return
 
     def _recover_from_stale(self, n: str, left: np.ndarray, right: np.ndarray, last) -> None:
         """The marker is tracked cleanly in one view but has been predicted or lost in the
@@ -1055,7 +1140,7 @@ class StereoMarkerTracker:
             return
 
     def _search_on_row(self, V: MultiMarkerTracker, n: str, bgr: np.ndarray, pr: np.ndarray,
-                       dl: float, is_left: bool, age: int = 1) -> np.ndarray | None:
+                       dl: float, is_left: bool, age: int = 1, need_look: bool = False) -> np.ndarray | None:
         """Marker ``n`` in view ``V`` (raw (H, W, 3) ``bgr``) near the partner's rectified
         point ``pr`` (2,) shifted by the disparity ``dl`` (l - r, rectified px) of ``age``
         frames ago, kept on the partner's row. Found by its look (see
@@ -1070,7 +1155,8 @@ class StereoMarkerTracker:
         c = to_raw(np.array([[x, row]]))[0]
         t = V.tracks[n]
         r = max(2.0, math.sqrt(t.area_prev / math.pi))
-        tpl = self._tpl.get((is_left, n))
+        # Its look in this view, else in the other (a few degrees apart: the same ball).
+        tpl = self._tpl.get((is_left, n)) or self._tpl.get((not is_left, n))
         found = None
         if tpl is not None and V.frame - tpl.frame <= _LOOK_FRAMES:
             found = find_template(bgr, tpl, c, int(max(4.0, 0.5 * r)) + 2, _MIN_LOOK_SCORE)
@@ -1078,8 +1164,8 @@ class StereoMarkerTracker:
         if guided:
             cr = to_rect(found[0])[0]
             c = to_raw(np.array([[cr[0], row]]))[0]
-        elif age > 1:
-            return None  # an old disparity and nothing recognisable there
+        elif age > 1 or need_look:
+            return None  # an old or young disparity and nothing recognisable there
         H, W = bgr.shape[:2]
         half = 2.5 * r + 3
         x0, y0, x1, y1 = _clip_box(c[0] - half, c[1] - half, c[0] + half + 1, c[1] + half + 1, W, H)

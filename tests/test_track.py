@@ -353,3 +353,30 @@ def test_marker_lost_in_one_view_is_searched_on_its_epipolar_row_only(monkeypatc
     assert h < 0.25 * H and w * h < 0.1 * W * H  # a band, not the hand's surroundings
     ry = truth["ring"]["right"]["uv"][1]
     assert y <= ry <= y + h
+
+
+def test_marker_inside_a_large_object_of_its_colour_is_tracked_by_its_look() -> None:
+    """A cluttered, moving take in which the thumb marker sits inside a large object of
+    its own colour in the right view from the first frame (no blob search can take it
+    out), then passes in front of such objects in both views. It is found by its look
+    from the left view on its epipolar row, then followed by its look in both views:
+    tracked in most frames where it is visible, and never far off when it is."""
+    rig, frames = _sequence(6, "warm", 640, 40, marker_colored=6, moving=1)
+    model = model_from_picks(frames[0][1], {f: frames[0][3][f]["left"]["uv"] for f in FINGERS})
+    tk = StereoMarkerTracker(model, Rectifier.from_rig(rig))
+    visible = tracked = far = 0
+    first = None
+    for k, left, right, truth, _ in frames:
+        r = tk.update(left, right)["thumb"]
+        t = truth["thumb"]
+        if t["left"]["uv"] is None or t["right"]["uv"] is None or min(t["left"]["visible"], t["right"]["visible"]) < 0.5:
+            continue
+        visible += 1
+        if r.state == "tracked":
+            tracked += 1
+            first = k if first is None else first
+            err = max(np.linalg.norm(np.subtract(o.uv, t[s]["uv_center"])) for s, o in (("left", r.left), ("right", r.right)))
+            far += err > 3.0
+    assert first is not None and first <= 3
+    assert tracked >= 0.85 * visible
+    assert far <= 1
