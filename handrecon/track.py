@@ -806,7 +806,7 @@ def choose_mono(tr: MultiMarkerTracker, cands: dict[str, list[Candidate]]) -> di
                     continue
                 # A pixel is one marker: a blob on top of another tracked marker (a shaded
                 # edge of a neighbouring hue) is not this one.
-                if any(float(np.linalg.norm(c.uv - p)) < 1.5 * (r + c.radius) for p in others):
+                if any(float(np.linalg.norm(c.uv - p)) < r + c.radius for p in others):
                     continue
                 cost = float(np.linalg.norm(c.uv - ref)) / r + abs(math.log(c.area / (math.pi * r * r)))
                 if cost < bc:

@@ -380,3 +380,15 @@ def test_marker_inside_a_large_object_of_its_colour_is_tracked_by_its_look() -> 
     assert first is not None and first <= 3
     assert tracked >= 0.85 * visible
     assert far <= 1
+
+
+def test_marker_back_from_an_occlusion_next_to_its_neighbour_is_refound_at_once() -> None:
+    """The middle marker comes out of an occlusion 60 px from its prediction, right beside
+    the tracked index marker (37 px apart, their discs not touching): it is taken again
+    within 3 frames, not refused as a piece of its neighbour."""
+    rig, frames = _sequence(5, "classic", 640, 40, marker_colored=4, moving=1)
+    model = model_from_picks(frames[0][1], {f: frames[0][3][f]["left"]["uv"] for f in FINGERS})
+    r = evaluate_tracking(rig, frames, model)
+    assert r["reacquire_frames"] and max(r["reacquire_frames"]) <= 3
+    assert r["tracked_fraction"] >= 0.95
+    assert r["wrong_fraction"] <= 0.02
