@@ -133,6 +133,13 @@ class _Track:
         return max(2.0, math.sqrt(max(self.area, 1.0) / math.pi))
 
 
+def _disparity_tol(d: float, age: int) -> float:
+    """How far (px) a marker's disparity may have moved from ``d`` of ``age`` frames ago:
+    1.5 %, and 0.25 px a frame beyond the first (the hand moving in depth at ~35 mm/s at
+    45 cm while the marker hid)."""
+    return max(1.0, 0.015 * abs(d)) + 0.25 * (age - 1)
+
+
 def _clip_box(x0, y0, x1, y1, W, H):
     return max(0, int(x0)), max(0, int(y0)), min(W, int(math.ceil(x1))), min(H, int(math.ceil(y1)))
 
@@ -250,8 +257,9 @@ class MultiMarkerTracker:
         :func:`window_gate.gate_windows`), both (h, w) uint8, hsv: its (h, w, 3) HSV, the
         window's corner at (x0, y0) px in the image.
         The centroid is taken over the largest connected blob of ``clean`` in CAMSHIFT's
-        window (so a look-alike touching the window does not pull it) with each pixel weighted by its
-        saturation, ramping from the model's lower bound to the blob's median: edge
+        window (so a look-alike touching the window does not pull it) with each pixel
+        weighted by its saturation, ramping from the model's lower bound to the blob's
+        median: edge
         pixels, part marker and part background, count in proportion. A binary mask would
         lose more of the marker's shaded side than of its lit side (mixed with the
         background, dark pixels desaturate sooner) and bias the centre towards the light.
@@ -346,14 +354,15 @@ class MultiMarkerTracker:
         """The ball's centre from a circle fit when its disc is partly hidden (see
         :mod:`handrecon.marker_centre`), else None (the weighted centroid stands).
 
-        A disc found clearly whole (4 % over the hidden threshold) a few frames ago that
-        has kept its size since is still whole: something coming in front takes pixels
+        A disc found clearly whole (4 % over the hidden threshold) within the last second
+        that has kept its size since is still whole: something coming in front takes pixels
         away, something of its colour touching it adds some. That spares the fit, the
         dearest step of tracking, for a quarter to a third of the blobs.
         """
         if area < math.pi * 4.0 ** 2:  # too small for an outline worth fitting
             return None
-        if t.whole is not None and frame - t.whole[0] < _WHOLE_FOR and 0.98 <= area / t.whole[1] <= 1.06:
+        w = t.whole
+        if w is not None and frame - w[0] < _WHOLE_FOR and 0.98 <= area / w[1] <= 1.06:
             return None
         fit = fit_circle(blob, t.r_fit)
         if fit is None:
@@ -493,6 +502,19 @@ class MultiMarkerTracker:
             t.state, t.missing = "tracked", 0
             t.window = tuple(int(v) for v in c.bbox)
             t.merged, t.jump, t.area_prev = False, 1.0, t.area
+
+    def take(self, name: str, uv: np.ndarray, area: float) -> None:
+        """Make ``name`` tracked at raw pixel ``uv`` (2,) with blob ``area`` px, found by
+        other means than its window (its look, its partner view): no velocity from the
+        jump, a marker-sized window around it."""
+        t = self.tracks[name]
+        t.uv, t.last_seen = uv, uv.copy()
+        if t.state != "tracked":
+            t.vel = np.zeros(2)
+        t.state, t.missing, t.seen_frame = "tracked", 0, self.frame
+        t.area = area
+        r = t.radius
+        t.window = (int(uv[0] - r), int(uv[1] - r), int(2 * r) + 1, int(2 * r) + 1)
 
     def force_lost(self, name: str) -> None:
         t = self.tracks[name]
@@ -950,14 +972,14 @@ class StereoMarkerTracker:
                 # after it is the one before it.
                 gap = L.frame - prev[1] if prev is not None else 0
                 cont = prev is not None and (gap == 1 or (
-                    gap <= _STALE_DISPARITY_FRAMES
-                    and abs(d - prev[0]) <= max(1.0, 0.015 * abs(prev[0])) + 0.25 * (gap - 1)))
+                    gap <= _STALE_DISPARITY_FRAMES and abs(d - prev[0]) <= _disparity_tol(prev[0], gap)))
                 self._disp[n] = (d, L.frame, prev[2] + 1 if cont else 1)
                 for V, img, is_left in ((L, left, True), (R, right, False)):
                     t = V.tracks[n]
                     old = self._tpl.get((is_left, n))
                     # Its own, settled look; renewed every few frames (it changes slowly).
-                    if (old is None or V.frame - old.frame >= 4) and not t.merged and 0.8 <= t.jump <= 1.25:
+                    renew = old is None or V.frame - old.frame >= 4
+                    if renew and not t.merged and 0.8 <= t.jump <= 1.25:
                         tpl = cut_template(img, t.uv, t.radius, V.frame)
                         if tpl is not None:
                             self._tpl[(is_left, n)] = tpl
@@ -1036,9 +1058,7 @@ class StereoMarkerTracker:
                 uv = self._search_on_row(V, n, left if is_left else right, prect, dl, is_left,
                                          need_look=look_only)
                 if uv is not None:
-                    tv.uv, tv.last_seen = uv, uv.copy()
-                    tv.state, tv.missing, tv.seen_frame = "tracked", 0, V.frame
-                    tv.area = tv.area_prev  # the look-alike's pixels are not the marker's
+                    V.take(n, uv, tv.area_prev)  # the look-alike's pixels are not the marker's
                     self.recovered += 1
                 break
 
@@ -1062,14 +1082,11 @@ class StereoMarkerTracker:
                 return False
             found.append(f[0])
         lr, rr = self.rect.left(found[0])[0], self.rect.right(found[1])[0]
-        age = L.frame - last[1]
         d = float(lr[0] - rr[0])
-        if abs(float(lr[1] - rr[1])) > self.row_tol or abs(d - last[0]) > max(1.0, 0.015 * abs(last[0])) + 0.25 * (age - 1):
+        if abs(float(lr[1] - rr[1])) > self.row_tol or abs(d - last[0]) > _disparity_tol(last[0], L.frame - last[1]):
             return False
         for V, t, uv in ((L, a, found[0]), (R, b, found[1])):
-            t.uv, t.last_seen = uv, uv.copy()
-            t.state, t.missing, t.seen_frame = "tracked", 0, V.frame
-            t.area = t.area_prev if t.area_prev > 0 else t.area
+            V.take(n, uv, t.area_prev if t.area_prev > 0 else t.area)
         self.recovered += 2
         return True
 
@@ -1106,12 +1123,7 @@ class StereoMarkerTracker:
             d = float(d_rect[0] - prect[0]) if is_left else float(prect[0] - d_rect[0])
             uv = self._search_on_row(V, n, bgr, prect, d, is_left)
             if uv is not None:
-                tv.uv, tv.last_seen = uv, uv.copy()
-                tv.vel = np.zeros(2)
-                tv.state, tv.missing, tv.seen_frame = "tracked", 0, V.frame
-                tv.area = tp.area
-                r = tv.radius
-                tv.window = (int(uv[0] - r), int(uv[1] - r), int(2 * r) + 1, int(2 * r) + 1)
+                V.take(n, uv, tp.area)
                 self.recovered += 1
             return
 
@@ -1130,12 +1142,7 @@ class StereoMarkerTracker:
             prect = (self.rect.right if is_left else self.rect.left)(tp.uv)[0]
             uv = self._search_on_row(V, n, left if is_left else right, prect, last[0], is_left, age)
             if uv is not None:
-                tv.uv, tv.last_seen = uv, uv.copy()
-                tv.vel = np.zeros(2)
-                tv.state, tv.missing, tv.seen_frame = "tracked", 0, V.frame
-                tv.area = tv.area_prev
-                r = tv.radius
-                tv.window = (int(uv[0] - r), int(uv[1] - r), int(2 * r) + 1, int(2 * r) + 1)
+                V.take(n, uv, tv.area_prev)
                 self.recovered += 1
             return
 
@@ -1193,9 +1200,7 @@ class StereoMarkerTracker:
             return None
         cr = to_rect(c)[0]
         dnew = float(cr[0] - pr[0]) if is_left else float(pr[0] - cr[0])
-        # The hand moves in depth while the marker hides: 0.25 px of disparity a frame is
-        # about 35 mm/s at 45 cm.
-        if abs(dnew - dl) > max(1.0, 0.015 * abs(dl)) + 0.25 * (age - 1):
+        if abs(dnew - dl) > _disparity_tol(dl, age):
             return None
         others = [v[0] for m_, v in self._disp.items() if m_ != n and V.frame - v[1] <= 1]
         if len(others) >= 2:
