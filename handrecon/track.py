@@ -486,7 +486,11 @@ class MultiMarkerTracker:
             region = self.search_region(bgr, names, margin)
         if region is None:
             self.full_searches += 1
-        return find_candidates(bgr, self.model, names, self.lut, self.cfg, region)
+        # Markers 8 px in radius or more are sampled by every fourth pixel in the coarse
+        # pass too (a disc of radius >= 2.9 px always holds one): a quarter of its work.
+        held = [t.radius for t in self.tracks.values() if t.state != "lost"]
+        step = 4 if held and float(np.median(held)) >= 8.0 else 2
+        return find_candidates(bgr, self.model, names, self.lut, self.cfg, region, coarse_step=step)
 
     def commit(self, chosen: dict[str, Candidate | None]) -> None:
         for n, c in chosen.items():
@@ -531,7 +535,8 @@ _COARSE_MAX_BOXES = 24  # more colour patches than this: one full-resolution pas
 def find_candidates(bgr: np.ndarray, model: ColorModel, names: list[str], lut: np.ndarray | None = None,
                     cfg: TrackerConfig | None = None,
                     region: tuple[int, int, int, int] | None = None,
-                    kernel_size: int | None = None, coarse: bool = True) -> dict[str, list[Candidate]]:
+                    kernel_size: int | None = None, coarse: bool = True,
+                    coarse_step: int = 2) -> dict[str, list[Candidate]]:
     """Compact blobs per marker name in the whole image or ``region`` (x, y, w, h);
     largest first, at most 3 * max_candidates, with their skin surround.
 
@@ -546,7 +551,8 @@ def find_candidates(bgr: np.ndarray, model: ColorModel, names: list[str], lut: n
         rx, ry, rw, rh = region if region is not None else (0, 0, bgr.shape[1], bgr.shape[0])
         if rw * rh >= _COARSE_MIN_AREA:
             k = kernel_size or (5 if bgr.shape[1] >= 480 else 3)
-            boxes = _colour_patches(bgr[ry:ry + rh, rx:rx + rw], model, names, lut, pad=k + 3)
+            boxes = _colour_patches(bgr[ry:ry + rh, rx:rx + rw], model, names, lut,
+                                    pad=k + coarse_step + 1, step=coarse_step)
             if boxes is not None:
                 merged: dict[str, list[Candidate]] = {n: [] for n in names}
                 for bx, by, bw, bh in boxes:
@@ -598,18 +604,19 @@ def find_candidates(bgr: np.ndarray, model: ColorModel, names: list[str], lut: n
 
 
 def _colour_patches(bgr: np.ndarray, model: ColorModel, names: list[str], lut: np.ndarray,
-                    pad: int) -> list[tuple[int, int, int, int]] | None:
+                    pad: int, step: int = 2) -> list[tuple[int, int, int, int]] | None:
     """Disjoint boxes (x, y, w, h) in ``bgr``'s pixels around every patch of the named
-    markers' colours, from a half-resolution gate; None when there are too many patches.
+    markers' colours, from a gate on every ``step``-th pixel (half or quarter resolution);
+    None when there are too many patches.
 
-    The half-resolution gate is dilated before labelling so that nearby samples of one
-    patch join; ``pad`` (px) covers the unsampled rows and columns at its edge.
+    The coarse gate is dilated before labelling so that nearby samples of one patch join;
+    ``pad`` (px) covers the unsampled rows and columns at its edge.
     """
     H, W = bgr.shape[:2]
-    # Every other pixel, not an average: the sampled pixels gate exactly as at full
-    # resolution (no colours blended with the background), and a marker disc that
-    # survives the later opening always contains some of them.
-    small = cv2.resize(bgr, ((W + 1) // 2, (H + 1) // 2), interpolation=cv2.INTER_NEAREST)
+    # Sampled pixels, not averages: they gate exactly as at full resolution (no colours
+    # blended with the background), and a marker disc that survives the later opening
+    # always contains some of them.
+    small = bgr[::step, ::step]
     all_names = model.names()
     want = 0
     for n in names:
@@ -623,7 +630,8 @@ def _colour_patches(bgr: np.ndarray, model: ColorModel, names: list[str], lut: n
         x, y, w, h, a = stats[i]
         if a < 9:  # 3 x 3 after the dilation: not even one half-resolution pixel inside
             continue
-        boxes.append([max(0, 2 * x - pad), max(0, 2 * y - pad), min(W, 2 * (x + w) + pad), min(H, 2 * (y + h) + pad)])
+        boxes.append([max(0, step * x - pad), max(0, step * y - pad),
+                      min(W, step * (x + w) + pad), min(H, step * (y + h) + pad)])
     # Overlapping boxes are merged so that no blob is found twice (or cut in two).
     changed = True
     while changed and len(boxes) > 1:
@@ -1030,7 +1038,9 @@ class StereoMarkerTracker:
             # one, only where the marker's look confirms it.
             look_only = last[2] < 3
             a, b = L.tracks[n], R.tracks[n]
-            both_bad = (a.state != "tracked" or a.merged) and (b.state != "tracked" or b.merged)
+            # Over look-alikes in both views (merged in at least one: not simply hidden).
+            both_bad = ((a.state != "tracked" or a.merged) and (b.state != "tracked" or b.merged)
+                        and (a.merged or b.merged))
             if both_bad and not look_only and self._recover_both_by_look(n, left, right, last):
                 continue
             if L.frame - last[1] > 1:

@@ -146,10 +146,12 @@ def test_pair_far_from_the_hands_depth_is_rejected() -> None:
     assert depth_consistent(disp, np.array([1, 0, 0, 1, 0], bool), 0.35).all()
 
 
-def test_half_resolution_search_finds_what_the_full_search_finds() -> None:
-    """The coarse-to-fine search (half-resolution gate, then full-resolution patches) must
-    return the same blobs, with the same centroids, as one full-resolution pass, here on a
-    640x480 rendered frame with marker-coloured clutter."""
+@pytest.mark.parametrize("step", [2, 4])
+def test_half_resolution_search_finds_what_the_full_search_finds(step: int) -> None:
+    """The coarse-to-fine search (a gate on every second or fourth pixel, then
+    full-resolution patches) must return the same blobs, with the same centroids, as one
+    full-resolution pass, here on a 640x480 rendered frame with marker-coloured clutter
+    (markers ~10 px in radius: the tracker samples every fourth pixel from 8 px)."""
     from handrecon.track import find_candidates
 
     rig, frames = _sequence(2, "alt", 640, 1, marker_colored=6)
@@ -157,7 +159,7 @@ def test_half_resolution_search_finds_what_the_full_search_finds() -> None:
     model = model_from_picks(img, {f: frames[0][3][f]["left"]["uv"] for f in FINGERS})
     names = model.names()
     fine = find_candidates(img, model, names, coarse=False)
-    fast = find_candidates(img, model, names, coarse=True)
+    fast = find_candidates(img, model, names, coarse=True, coarse_step=step)
     for n in names:
         assert len(fine[n]) > 0, n
         a = sorted((tuple(np.round(c.uv, 6)), c.area) for c in fine[n])
