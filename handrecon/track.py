@@ -189,10 +189,12 @@ class MultiMarkerTracker:
         if not act:
             self.inner = self.outer = None
             return
-        P = np.array([t.uv + t.vel for t in act])
-        x0, y0 = P.min(0)
-        x1, y1 = P.max(0)
-        speed = max(float(np.hypot(*t.vel)) for t in act)
+        # Python floats: five points do not pay for numpy's per-call cost.
+        pv = [(t.uv.tolist(), t.vel.tolist()) for t in act]
+        xs = [u[0] + v[0] for u, v in pv]
+        ys = [u[1] + v[1] for u, v in pv]
+        x0, x1, y0, y1 = min(xs), max(xs), min(ys), max(ys)
+        speed = max(math.hypot(v[0], v[1]) for _, v in pv)
         rmax = max(t.radius for t in act)
         size = max(x1 - x0, y1 - y0, 4 * rmax)
         grow = min(self.cfg.outer_max, 2.0 * speed / size)
