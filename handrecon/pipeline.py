@@ -125,7 +125,8 @@ class Pipeline:
             ul = np.array([obs[f].uv_left for f in usable], float)
             ur = np.array([obs[f].uv_right for f in usable], float)
             pts = reproject(ul, ur, self.Q, self.R1)
-            xyz = {f: p for f, p in zip(usable, pts) if np.all(np.isfinite(p))}
+            fin = np.isfinite(pts).all(axis=1).tolist()
+            xyz = {f: p for f, p, ok in zip(usable, pts, fin) if ok}
         out = {}
         for f in FINGERS:
             o = obs.get(f)

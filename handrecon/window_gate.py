@@ -66,18 +66,25 @@ def gate_windows(views: list[tuple[np.ndarray, list[tuple[int, list, Box | None,
         tile[:h, a:a + w] = views[v][0][y0:y1, x0:x1]
     hsv = cv2.cvtColor(tile, cv2.COLOR_BGR2HSV)
     # Both views' windows on one canvas: view v's markers on byte v of a 16-bit pixel.
-    canvas = np.zeros((th, max(widths), 2), np.uint8)
+    cw = max(widths)
+    planes = [np.zeros((th, cw), np.uint8) for _ in views]
+    bits = np.zeros(tw, np.uint16)  # per strip column: the one bit its window keeps
     for (v, bit, hb, _, _), a, w, h in zip(items, offs, widths, heights):
         win = hsv[:h, a:a + w]
         m = cv2.inRange(win, *hb[0])
         for lo, hi in hb[1:]:
             m |= cv2.inRange(win, lo, hi)
-        canvas[:h, :w, v] |= m & np.uint8(1 << bit)
-    clean = forward_neighbour_filter(canvas.view(np.uint16)[:, :, 0], min_extent)
-    clean = clean.view(np.uint8).reshape(canvas.shape)
-    strip = np.zeros((th, tw), np.uint8)
-    for (v, bit, _, _, _), a, w, h in zip(items, offs, widths, heights):
-        strip[:h, a:a + w] = cv2.LUT(clean[:h, :w, v], _BIT_LUTS[bit])
+        planes[v][:h, :w] |= m & np.uint8(1 << bit)
+        bits[a:a + w] = 1 << (bit + 8 * v)
+    canvas = planes[0].astype(np.uint16)
+    if len(planes) > 1:
+        canvas |= planes[1].astype(np.uint16) << 8
+    clean = forward_neighbour_filter(canvas, min_extent)
+    strip16 = np.zeros((th, tw), np.uint16)
+    for a, w, h in zip(offs, widths, heights):
+        strip16[:h, a:a + w] = clean[:h, :w]
+    strip16 &= bits
+    strip = cv2.compare(strip16, 0, cv2.CMP_GT)
     opened = {}
     for k in {it[4] for it in items} - {0}:
         core = cv2.morphologyEx(strip, cv2.MORPH_OPEN, _ellipse(k))
@@ -93,9 +100,6 @@ def gate_windows(views: list[tuple[np.ndarray, list[tuple[int, list, Box | None,
             j += 1
     return out
 
-
-# 0/255 masks straight from a plane of bits.
-_BIT_LUTS = [np.where(np.arange(256) & (1 << k), 255, 0).astype(np.uint8) for k in range(8)]
 _ELLIPSES: dict[int, np.ndarray] = {}
 
 
