@@ -1,13 +1,14 @@
 """Colour gate and forward neighbour search of every marker's search window, both views,
 in one pass.
 
-Tracking touches only small windows (about 30 x 30 px each, ten per stereo pair), and an
-OpenCV call on such a window costs its fixed overhead (~7 us for ``cvtColor``), not its
-pixels. So the windows are copied side by side into one tile image, converted to HSV and
-gated by the colour model once, and the gated windows are then stacked as bit planes of
-one small canvas (marker k of view v on bit 8 v + k) for a single forward neighbour
-search. Every step is per pixel (HSV, look-up) or per bit plane (the neighbour search), so
-the result is exactly that of treating each window on its own.
+Tracking touches only small windows (40-50 px square at 45 cm, ten per stereo pair), and
+an OpenCV call on such a window costs its fixed overhead (~7 us for ``cvtColor``), not
+its pixels. So the windows are copied side by side into one tile image and converted to
+HSV once, each is gated by its marker's HSV boxes, and the gated windows are stacked as
+bit planes of one small canvas (marker k of view v on bit 8 v + k) for a single forward
+neighbour search. Every step is per pixel (HSV, the gate) or per bit plane (the neighbour
+search), so each window's mask is exactly what treating it on its own gives; the spur
+opening runs once over the strip, where zero columns between the windows keep them apart.
 """
 
 from __future__ import annotations
@@ -99,6 +100,7 @@ def gate_windows(views: list[tuple[np.ndarray, list[tuple[int, list, Box | None,
             out[v][i] = GatedWindow(m, opened[ks][:h, a:a + w] if ks else m, hsv[:h, a:a + w])
             j += 1
     return out
+
 
 _ELLIPSES: dict[int, np.ndarray] = {}
 
