@@ -35,6 +35,7 @@ class Template:
     radius: float
     _mask: np.ndarray | None = None
     _grey: np.ndarray | None = None
+    _spread: float | None = None
 
     @property
     def mask(self) -> np.ndarray:
@@ -52,6 +53,13 @@ class Template:
         if self._grey is None:
             self._grey = cv2.cvtColor(self.patch, cv2.COLOR_BGR2GRAY)
         return self._grey
+
+    @property
+    def spread(self) -> float:
+        """Standard deviation of ``grey`` inside ``mask`` (the look's contrast)."""
+        if self._spread is None:
+            self._spread = float(cv2.meanStdDev(self.grey, mask=self.mask)[1][0, 0])
+        return self._spread
 
 
 def cut_template(bgr: np.ndarray, uv, radius: float, frame: int) -> Template | None:
@@ -101,9 +109,9 @@ def find_template(bgr: np.ndarray, tpl: Template, guess, search: int,
     dy = _peak(res[by - 1, bx], res[by, bx], res[by + 1, bx]) if 0 < by < res.shape[0] - 1 else 0.0
     ox, oy = x0 + bx, y0 + by
     n = tpl.patch.shape[0]
-    m = tpl.mask
-    s_tpl = float(cv2.meanStdDev(a, mask=m)[1][0, 0])
-    s_img = float(cv2.meanStdDev(cv2.cvtColor(bgr[oy:oy + n, ox:ox + n], cv2.COLOR_BGR2GRAY), mask=m)[1][0, 0])
+    s_tpl = tpl.spread
+    patch = cv2.cvtColor(bgr[oy:oy + n, ox:ox + n], cv2.COLOR_BGR2GRAY)
+    s_img = float(cv2.meanStdDev(patch, mask=tpl.mask)[1][0, 0])
     score *= min(s_tpl, s_img) / max(s_tpl, s_img, 1e-6)
     if score >= refine_above:
         # The correlation peak of a smooth ball is flat: interpolating it locks towards
@@ -116,7 +124,8 @@ def find_template(bgr: np.ndarray, tpl: Template, guess, search: int,
     return uv, float(score)
 
 
-def _align(tpl: Template, bgr: np.ndarray, ox: int, oy: int, dx: float, dy: float) -> tuple[float, float] | None:
+def _align(tpl: Template, bgr: np.ndarray, ox: int, oy: int,
+           dx: float, dy: float) -> tuple[float, float] | None:
     """Sub-pixel shift (dx, dy) of the patch at (ox, oy) + (dx, dy) by ECC, or None."""
     n = tpl.patch.shape[0]
     H, W = bgr.shape[:2]

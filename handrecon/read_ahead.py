@@ -12,9 +12,8 @@ from __future__ import annotations
 
 import queue
 import threading
-from typing import Any, Iterator
+from typing import Any
 
-from .errors import EndOfStream
 from .frames import StereoFrame
 from .sources import StereoSource
 
@@ -63,12 +62,8 @@ class ReadAhead:
             raise item
         return item
 
-    def __iter__(self) -> Iterator[StereoFrame]:
-        while True:
-            try:
-                yield self.read()
-            except EndOfStream:
-                return
+    # Iterating is the source's: pairs until the take ends, a warning if one side ended first.
+    __iter__ = StereoSource.__iter__
 
     def close(self) -> None:
         self._stop.set()

@@ -20,6 +20,20 @@ import numpy as np
 STEP = 7  # grey levels between consecutive counters: survives MJPG compression
 
 
+def read_video_frames(path) -> list[np.ndarray]:
+    """Every frame cv2 can decode from the video at ``path`` (not trusting its header)."""
+    cap = cv2.VideoCapture(str(path))
+    assert cap.isOpened(), f"{path} does not open"
+    frames = []
+    while True:
+        ok, img = cap.read()
+        if not ok:
+            break
+        frames.append(img)
+    cap.release()
+    return frames
+
+
 def counter_image(counter: int, size: tuple[int, int]) -> np.ndarray:
     """(H, W, 3) uint8, flat: B = counter * STEP (mod 256), G = counter // 256, R = 77."""
     w, h = size

@@ -11,7 +11,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from fakes import decoded_counter
+from fakes import decoded_counter, read_video_frames
 
 from handrecon.cli import main
 from handrecon.errors import HandreconError, StreamError
@@ -26,18 +26,12 @@ SMALL = {cv2.CAP_PROP_FRAME_WIDTH: 64, cv2.CAP_PROP_FRAME_HEIGHT: 48}
 
 
 def read_avi(path: Path) -> list[np.ndarray]:
-    """Every frame cv2 can decode from path (not trusting the header's count)."""
+    """Every frame cv2 can decode from an MJPG AVI at path (not trusting the header)."""
     cap = cv2.VideoCapture(str(path))
     assert cap.isOpened(), f"{path} does not open"
     assert cv2.VideoWriter_fourcc(*"MJPG") == int(cap.get(cv2.CAP_PROP_FOURCC))
-    frames = []
-    while True:
-        ok, img = cap.read()
-        if not ok:
-            break
-        frames.append(img)
     cap.release()
-    return frames
+    return read_video_frames(path)
 
 
 def read_csv(path: Path) -> list[dict[str, str]]:

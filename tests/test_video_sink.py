@@ -5,6 +5,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
+from fakes import read_video_frames
 
 from handrecon.errors import HandreconError, SizeMismatchError
 from handrecon.video_sink import (PngDirSink, SinkError, VideoSink, compose_side_by_side,
@@ -20,19 +21,6 @@ def frame(i: int) -> np.ndarray:
     return img
 
 
-def read_video(path):
-    cap = cv2.VideoCapture(str(path))
-    assert cap.isOpened(), f"{path} does not open"
-    frames = []
-    while True:
-        ok, img = cap.read()
-        if not ok:
-            break
-        frames.append(img)
-    cap.release()
-    return frames
-
-
 def leftovers(folder):
     return sorted(p.name for p in folder.iterdir() if p.name.startswith("."))
 
@@ -45,7 +33,7 @@ def test_video_has_every_frame_in_order(tmp_path, suffix):
             sink.write(frame(i))
         assert not path.exists()  # only renamed into place on close
     assert sink.frames_written == 8
-    got = read_video(path)
+    got = read_video_frames(path)
     assert len(got) == 8
     assert all(g.shape == (H, W, 3) for g in got)
     # Lossy codecs: check the content roughly (background level and bar position).
@@ -62,7 +50,7 @@ def test_exception_midway_leaves_playable_file_and_no_temp(tmp_path):
             for i in range(5):
                 sink.write(frame(i))
             raise RuntimeError("tracking crashed")
-    assert len(read_video(path)) == 5
+    assert len(read_video_frames(path)) == 5
     assert leftovers(tmp_path) == []
 
 
@@ -73,10 +61,10 @@ def test_existing_video_replaced_only_on_close(tmp_path):
             s.write(frame(i))
     sink = VideoSink(path, 30.0, (W, H))
     sink.write(frame(1))
-    assert len(read_video(path)) == 3  # the old file is intact while the new one is written
+    assert len(read_video_frames(path)) == 3  # the old file is intact while the new one is written
     sink.close()
     sink.close()
-    assert len(read_video(path)) == 1
+    assert len(read_video_frames(path)) == 1
 
 
 def test_no_frames_no_file(tmp_path):
