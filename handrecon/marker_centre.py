@@ -53,19 +53,24 @@ def _kasa_sums(g: np.ndarray) -> tuple[float, float, float] | None:
     return mu + a, mv + b, math.sqrt(r2)
 
 
-def fit_circle(blob: np.ndarray, r_prior: float | None = None) -> tuple[float, float, float] | None:
+def fit_circle(blob: np.ndarray, r_prior: float | None = None,
+               outline: np.ndarray | None = None) -> tuple[float, float, float] | None:
     """Circle of a marker blob: (cx, cy, r) px in ``blob``'s coordinates, or None.
 
     blob: (h, w) uint8, non-zero on the marker's pixels (one connected blob).
     r_prior: the marker's radius in px when known (from earlier unhidden frames); a fit
     whose radius differs by more than 25 % from it is refused.
+    outline: the blob's outer contour, (N, 1, 2) int32 px as ``cv2.findContours`` gives it
+    (RETR_EXTERNAL, CHAIN_APPROX_NONE), when the caller has it already.
     The outline runs through the centres of the blob's edge pixels, so r comes out about
     0.4 px short, and a hidden disc's centre about 0.1-0.25 px towards its visible arc.
     """
-    contours, _ = cv2.findContours(blob, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    if not contours:
-        return None
-    c = max(contours, key=len) if len(contours) > 1 else contours[0]
+    if outline is None:
+        contours, _ = cv2.findContours(blob, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        if not contours:
+            return None
+        outline = max(contours, key=len) if len(contours) > 1 else contours[0]
+    c = outline
     n_all = len(c)
     if n_all < _MIN_POINTS:
         return None
@@ -80,7 +85,7 @@ def fit_circle(blob: np.ndarray, r_prior: float | None = None) -> tuple[float, f
     np.einsum("ij,ij->i", uv, uv, out=F[:, 2])
     F[:, 3] = 1.0
     o = c[0, 0]
-    fit = _kasa_sums(F.T @ F)
+    fit = _kasa_sums(F.T.dot(F))
     q = None
     for _ in range(_ROUNDS):
         if fit is None:
@@ -88,7 +93,7 @@ def fit_circle(blob: np.ndarray, r_prior: float | None = None) -> tuple[float, f
         a, b, r = fit
         # Squared distance of every point to (a, b) is F @ [-2a, -2b, 1, a^2 + b^2]; a point
         # is kept while its distance exceeds r - tol (compared squared: no roots needed).
-        q = F @ np.array((-2 * a, -2 * b, 1.0, a * a + b * b))
+        q = F.dot(np.array((-2 * a, -2 * b, 1.0, a * a + b * b)))
         lim = r - max(_INSIDE_PX, _INSIDE_FRAC * r)
         if lim <= 0:
             break
@@ -98,14 +103,14 @@ def fit_circle(blob: np.ndarray, r_prior: float | None = None) -> tuple[float, f
             return None  # most of the outline is not on one circle: not a partly hidden ball
         if n_keep == len(F):
             break
-        F = F[keep]
-        fit = _kasa_sums(F.T @ F)
+        F = F.compress(keep, axis=0)  # half the cost of boolean indexing here
+        fit = _kasa_sums(F.T.dot(F))
         q = None
     if fit is None:
         return None
     a, b, r = fit
     if q is None:
-        q = F @ np.array((-2 * a, -2 * b, 1.0, a * a + b * b))
+        q = F.dot(np.array((-2 * a, -2 * b, 1.0, a * a + b * b)))
     # sum((d - r)^2) = sum(d^2) - 2 r sum(d) + n r^2, with d^2 = q
     sd = float(np.sqrt(np.maximum(q, 0.0)).sum())
     n = len(q)

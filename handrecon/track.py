@@ -79,7 +79,9 @@ class TrackerConfig:
     velocity_alpha: float = 0.7
     max_candidates: int = 3
     open_spurs: bool = True  # cut thin same-coloured stripes off a marker blob
-    camshift_criteria: tuple = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 10, 0.2)
+    # OpenCV's mean shift compares the squared integer shift with round(eps^2): eps 1 stops
+    # once the window stays put, eps < 0.71 never stops early (always the full count).
+    camshift_criteria: tuple = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 10, 1.0)
 
 
 @dataclass
@@ -287,12 +289,11 @@ class MultiMarkerTracker:
         picked = self._pick_blob(t, clean[cy0:cy1, cx0:cx1], pc)
         if picked is None:
             return None
-        lab, best, (bx, by, bw, bh, area) = picked
-        sel8 = cv2.compare(lab, best, cv2.CMP_EQ)
+        sel8, (bx, by, bw, bh, area), outline = picked
         area = float(area)
-        S = np.ascontiguousarray(hsv[cy0:cy1, cx0:cx1, 1])  # one copy, not one per cv2 call
-        ref = cv2.mean(S, sel8)[0]  # the blob's typical saturation
-        wimg = cv2.bitwise_and(cv2.LUT(S, self._weight_lut(t.name, ref)), sel8)
+        S = cv2.bitwise_and(hsv[cy0:cy1, cx0:cx1, 1], sel8)  # the blob's saturation, 0 off it
+        ref = cv2.sumElems(S)[0] / area  # the blob's typical saturation
+        wimg = cv2.LUT(S, self._weight_lut(t.name, ref))
         bx, by = bx + cx0, by + cy0  # in window coordinates
         H_img, W_img = self._size
         at_edge = ((bx == 0 and x0 > 0) or (by == 0 and y0 > 0)
@@ -318,7 +319,7 @@ class MultiMarkerTracker:
             return None
         ox, oy = x0 + cx0, y0 + cy0
         uv = np.array((ox + mo["m10"] / m00, oy + mo["m01"] / m00))
-        centre = self._circle_centre(t, sel8, area, self.frame)
+        centre = self._circle_centre(t, sel8, area, self.frame, outline)
         t.centroid = None
         if centre is not None:
             t.centroid = uv
@@ -326,33 +327,40 @@ class MultiMarkerTracker:
         return uv, area, (x0 + cx, y0 + cy, cw, ch), False
 
     def _pick_blob(self, t: _Track, sub: np.ndarray, pc: tuple[float, float]):
-        """The marker's connected blob in CAMSHIFT's crop: (labels, label, (x, y, w, h,
-        area) px in the crop) or None. Blobs under ``need`` pixels are noise; of several
-        sizeable ones, the one nearest the prediction ``pc``."""
-        n, lab, stats, cents = cv2.connectedComponentsWithStats(sub, connectivity=8)
-        if n < 2:
-            return None
+        """The marker's connected blob in CAMSHIFT's crop: (mask (h, w) uint8 0/255 of the
+        blob, (x, y, w, h, area) px in the crop, its outer outline (N, 1, 2) int32 px or
+        None) or None. Blobs under ``need`` pixels are noise; of several sizeable ones, the
+        one nearest the prediction ``pc``.
+
+        Most crops hold the marker alone: its outline (wanted anyway by the circle fit) then
+        says so, for less than labelling the crop costs (4 vs 8 us in situ).
+        """
         need = max(self.cfg.min_pixels, self.cfg.min_area_fraction * t.area)
-        if n == 2:
-            if stats[1, cv2.CC_STAT_AREA] < need:
+        outlines, _ = cv2.findContours(sub, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        if not outlines:
+            return None
+        if len(outlines) == 1:
+            area = cv2.countNonZero(sub)
+            if area < need:
                 return None
-            best = 1
+            return sub, (*cv2.boundingRect(outlines[0]), area), outlines[0]
+        n, lab, stats, cents = cv2.connectedComponentsWithStats(sub, connectivity=8)
+        areas = stats[1:, cv2.CC_STAT_AREA]
+        ok = np.nonzero(areas >= need)[0]
+        if len(ok) == 0:
+            return None
+        if len(ok) > 1 and t.area > 0:
+            big = ok[areas[ok] >= 0.25 * t.area]
+            ok = big if len(big) else ok
+            cxy = cents[1 + ok] - pc
+            best = 1 + int(ok[np.argmin(np.hypot(cxy[:, 0], cxy[:, 1]))])
         else:
-            areas = stats[1:, cv2.CC_STAT_AREA]
-            ok = np.nonzero(areas >= need)[0]
-            if len(ok) == 0:
-                return None
-            if len(ok) > 1 and t.area > 0:
-                big = ok[areas[ok] >= 0.25 * t.area]
-                ok = big if len(big) else ok
-                cxy = cents[1 + ok] - pc
-                best = 1 + int(ok[np.argmin(np.hypot(cxy[:, 0], cxy[:, 1]))])
-            else:
-                best = 1 + int(ok[np.argmax(areas[ok])])
-        return lab, best, stats[best].tolist()
+            best = 1 + int(ok[np.argmax(areas[ok])])
+        return cv2.compare(lab, best, cv2.CMP_EQ), stats[best].tolist(), None
 
     @staticmethod
-    def _circle_centre(t: _Track, blob: np.ndarray, area: float, frame: int) -> tuple[float, float] | None:
+    def _circle_centre(t: _Track, blob: np.ndarray, area: float, frame: int,
+                       outline: np.ndarray | None = None) -> tuple[float, float] | None:
         """The ball's centre from a circle fit when its disc is partly hidden (see
         :mod:`handrecon.marker_centre`), else None (the weighted centroid stands).
 
@@ -366,7 +374,7 @@ class MultiMarkerTracker:
         w = t.whole
         if w is not None and frame - w[0] < _WHOLE_FOR and 0.98 <= area / w[1] <= 1.06:
             return None
-        fit = fit_circle(blob, t.r_fit)
+        fit = fit_circle(blob, t.r_fit, outline)
         if fit is None:
             t.fit_misses += 1
             if t.fit_misses > 10:  # the prior may be stale (the hand moved in depth)
@@ -382,13 +390,15 @@ class MultiMarkerTracker:
 
     def _weight_lut(self, name: str, ref: float) -> np.ndarray:
         """(256,) uint8 saturation -> weight: 13 at the model's lower bound, 255 from ``ref``
-        (the blob's mean saturation) up; cached while ``ref`` moves less than 4 levels."""
+        (the blob's mean saturation) up, and 0 at 0 (off the blob: see :meth:`_camshift`);
+        cached while ``ref`` moves less than 4 levels."""
         key = self._wlut.get(name)
         if key is not None and abs(key[0] - ref) < 4:
             return key[1]
         lo = float(self.model[name].sat_range[0])
         v = np.arange(256, dtype=np.float32)
         lut = (np.clip((v - lo) / max(ref - lo, 8.0), 0.05, 1.0) * 255).astype(np.uint8)
+        lut[0] = 0
         self._wlut[name] = (ref, lut)
         return lut
 
