@@ -50,8 +50,9 @@ def gate_windows(views: list[tuple[np.ndarray, list[tuple[int, list, Box | None,
     """
     if len(views) > 2:
         raise ValueError("at most two views share a 16-bit canvas")
-    items = [(v, bit, hb, box, k) for v, (_, ws) in enumerate(views) for bit, hb, box, k in ws
-             if box is not None]
+    # A marker's windows side by side (left then right): one inRange covers both.
+    items = sorted((bit, v, hb, box, k, i) for v, (_, ws) in enumerate(views)
+                   for i, (bit, hb, box, k) in enumerate(ws) if box is not None)
     out: list[list[GatedWindow | None]] = [[None] * len(ws) for _, ws in views]
     if not items:
         return out
@@ -62,21 +63,30 @@ def gate_windows(views: list[tuple[np.ndarray, list[tuple[int, list, Box | None,
         offs.append(a)
         a += w + _GAP
     th, tw = max(heights), a
-    tile = np.empty((th, tw, 3), np.uint8)  # gaps and rows below a short window: never read
-    for (v, _, _, (x0, y0, x1, y1), _), a, w, h in zip(items, offs, widths, heights):
+    tile = np.empty((th, tw, 3), np.uint8)  # gaps and rows below a short window: never used
+    for (_, v, _, (x0, y0, x1, y1), _, _), a, w, h in zip(items, offs, widths, heights):
         tile[:h, a:a + w] = views[v][0][y0:y1, x0:x1]
     hsv = cv2.cvtColor(tile, cv2.COLOR_BGR2HSV)
     # Both views' windows on one canvas: view v's markers on byte v of a 16-bit pixel.
     cw = max(widths)
     planes = [np.zeros((th, cw), np.uint8) for _ in views]
     bits = np.zeros(tw, np.uint16)  # per strip column: the one bit its window keeps
-    for (v, bit, hb, _, _), a, w, h in zip(items, offs, widths, heights):
-        win = hsv[:h, a:a + w]
-        m = cv2.inRange(win, *hb[0])
+    j = 0
+    while j < len(items):
+        e = j + 1
+        while e < len(items) and items[e][0] == items[j][0] and items[e][2] == items[j][2]:
+            e += 1
+        a0, hh = offs[j], max(heights[j:e])
+        span = hsv[:hh, a0:offs[e - 1] + widths[e - 1]]
+        hb = items[j][2]
+        m = cv2.inRange(span, *hb[0])
         for lo, hi in hb[1:]:
-            m |= cv2.inRange(win, lo, hi)
-        planes[v][:h, :w] |= m & np.uint8(1 << bit)
-        bits[a:a + w] = 1 << (bit + 8 * v)
+            m |= cv2.inRange(span, lo, hi)
+        m &= np.uint8(1 << items[j][0])
+        for (bit, v, _, _, _, _), a, w, h in zip(items[j:e], offs[j:e], widths[j:e], heights[j:e]):
+            planes[v][:h, :w] |= m[:h, a - a0:a - a0 + w]
+            bits[a:a + w] = 1 << (bit + 8 * v)
+        j = e
     canvas = planes[0].astype(np.uint16)
     if len(planes) > 1:
         canvas |= planes[1].astype(np.uint16) << 8
@@ -90,15 +100,9 @@ def gate_windows(views: list[tuple[np.ndarray, list[tuple[int, list, Box | None,
     for k in {it[4] for it in items} - {0}:
         core = cv2.morphologyEx(strip, cv2.MORPH_OPEN, _ellipse(k))
         opened[k] = cv2.bitwise_and(cv2.dilate(core, _ellipse(3)), strip)
-    j = 0
-    for v, (_, ws) in enumerate(views):
-        for i, (_, _, box, ks) in enumerate(ws):
-            if box is None:
-                continue
-            a, w, h = offs[j], widths[j], heights[j]
-            m = strip[:h, a:a + w]
-            out[v][i] = GatedWindow(m, opened[ks][:h, a:a + w] if ks else m, hsv[:h, a:a + w])
-            j += 1
+    for (_, v, _, _, ks, i), a, w, h in zip(items, offs, widths, heights):
+        m = strip[:h, a:a + w]
+        out[v][i] = GatedWindow(m, opened[ks][:h, a:a + w] if ks else m, hsv[:h, a:a + w])
     return out
 
 
