@@ -116,12 +116,10 @@ def rectify_pairs(uv_left_raw: np.ndarray, uv_right_raw: np.ndarray, rect: Recti
     rectified right (N, 2) and ok (N,) bool."""
     l = np.asarray(uv_left_raw, np.float64).reshape(-1, 2)
     r = np.asarray(uv_right_raw, np.float64).reshape(-1, 2)
-    fin = np.isfinite(l).all(1) & np.isfinite(r).all(1)
-    lr = np.full_like(l, np.nan)
-    rr = np.full_like(r, np.nan)
-    if fin.any():
-        lr[fin] = rect.left(l[fin])
-        rr[fin] = rect.right(r[fin])
-    with np.errstate(invalid="ignore"):
-        ok = fin & (np.abs(lr[:, 1] - rr[:, 1]) <= row_tol) & ((lr[:, 0] - rr[:, 0]) * rect.max_disparity_sign() > 0)
+    # NaN rows go through undistortPoints as NaN and fail every comparison below: no
+    # masking needed (it cost more than the mapping of five points).
+    lr, rr = rect.left(l), rect.right(r)
+    lr[~np.isfinite(rr).all(1)] = np.nan  # a pair or nothing, on both sides
+    rr[~np.isfinite(lr).all(1)] = np.nan
+    ok = (np.abs(lr[:, 1] - rr[:, 1]) <= row_tol) & ((lr[:, 0] - rr[:, 0]) * rect.max_disparity_sign() > 0)
     return lr, rr, ok

@@ -44,9 +44,10 @@ import numpy as np
 
 from .colors import ColorModel
 from .marker_centre import fit_circle
+from .marker_limb import limb_centres
 from .marker_template import Template, cut_template, find_template
 from .segment import channel_luts, forward_neighbour_filter, gate_bits, hsv_boxes, ring_fraction, skin_mask
-from .window_gate import gate_windows
+from .window_gate import GatedWindow, gate_windows
 
 STATES = ("tracked", "predicted", "lost")
 _WHOLE_FOR = 30  # frames a whole disc that keeps its size is taken as whole without a fit
@@ -81,6 +82,9 @@ class TrackerConfig:
     open_spurs: bool = True  # cut thin same-coloured stripes off a marker blob
     # OpenCV's mean shift compares the squared integer shift with round(eps^2): eps 1 stops
     # once the window stays put, eps < 0.71 never stops early (always the full count).
+    # Refine each centre on the ball's limb by colour unmixing (see marker_limb): ~2x less
+    # error against the ball's centre, at ~0.1 ms per marker-view.
+    limb_centre: bool = True
     camshift_criteria: tuple = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 10, 1.0)
 
 
@@ -125,6 +129,8 @@ class _Track:
     whole: tuple[int, float] | None = None  # (frame, area px) of its last clearly whole disc
     centroid: np.ndarray | None = None  # this frame's centroid when uv is a circle's centre
     fit_misses: int = 0
+    limb_offset: np.ndarray | None = None  # (2,) px: last limb centre - its blob's centroid
+    limb_frame: int = -1  # tracker frame of that limb centre
     seen_frame: int = -10**9  # tracker frame count when last tracked
     merged: bool = False  # this frame's blob ran into a look-alike of its colour
     jump: float = 1.0  # this frame's blob area / the running area before it
@@ -247,19 +253,29 @@ class MultiMarkerTracker:
         return out
 
     def finish(self, wins: list, gated: list) -> None:
-        """CAMSHIFT and centroids of the windows from :meth:`windows`, gated by
-        :func:`window_gate.gate_windows`."""
-        for (t, b), g in zip(wins, gated):
-            found = None if g is None else self._camshift(t, g.mask, g.clean, g.hsv, b[0], b[1])
-            self._advance(t, found, b)
+        """CAMSHIFT and centres of the windows from :meth:`windows`, gated by
+        :func:`window_gate.gate_windows`: :meth:`measure`, then :meth:`settle`."""
+        found = self.measure(wins, gated)
+        refine_on_limbs([(t, f) for (t, _), f in zip(wins, found)])
+        self.settle(wins, found)
 
-    def _camshift(self, t: _Track, mask: np.ndarray, clean: np.ndarray, hsv: np.ndarray,
-                  x0: int, y0: int):
-        """CAMSHIFT from the predicted window, then the marker's sub-pixel centroid.
+    def measure(self, wins: list, gated: list) -> list:
+        """Each window's CAMSHIFT result (see :meth:`_camshift`), or None; no state changes
+        but the circle fit's. Its centre is then refined (:func:`refine_on_limbs`, for both
+        views' markers at once) and the tracks moved on (:meth:`settle`)."""
+        return [None if g is None else self._camshift(t, g, b[0], b[1]) for (t, b), g in zip(wins, gated)]
 
-        mask: the window's colour mask, clean: the same with thin spurs opened away (see
-        :func:`window_gate.gate_windows`), both (h, w) uint8, hsv: its (h, w, 3) HSV, the
-        window's corner at (x0, y0) px in the image.
+    def settle(self, wins: list, found: list) -> None:
+        """Advance each window's track with its result from :meth:`measure`."""
+        for (t, b), f in zip(wins, found):
+            self._advance(t, f, b)
+
+    def _camshift(self, t: _Track, g: GatedWindow, x0: int, y0: int):
+        """CAMSHIFT from the predicted window, then the marker's sub-pixel centre.
+
+        g: the window gated by :func:`window_gate.gate_windows` (its colour mask; the same
+        with thin spurs opened away; its HSV and BGR pixels), its corner at (x0, y0) px in
+        the image.
         The centroid is taken over the largest connected blob of ``clean`` in CAMSHIFT's
         window (so a look-alike touching the window does not pull it) with each pixel
         weighted by its saturation, ramping from the model's lower bound to the blob's
@@ -268,6 +284,7 @@ class MultiMarkerTracker:
         lose more of the marker's shaded side than of its lit side (mixed with the
         background, dark pixels desaturate sooner) and bias the centre towards the light.
         """
+        mask, clean, hsv = g.mask, g.clean, g.hsv
         h, w = mask.shape
         (ux, uy), (vx, vy) = t.uv.tolist(), t.vel.tolist()  # Python floats: numpy scalars cost ~10x
         px, py = ux + vx - x0, uy + vy - y0
@@ -312,19 +329,27 @@ class MultiMarkerTracker:
                 if ww.sum() <= 0:
                     break
                 c = np.array([(ww * xx).sum() / ww.sum(), (ww * yy).sum() / ww.sum()])
-            return np.array([x0 + cx0 + c[0], y0 + cy0 + c[1]]), area, (x0 + cx, y0 + cy, cw, ch), True
+            return [np.array([x0 + cx0 + c[0], y0 + cy0 + c[1]]), area, (x0 + cx, y0 + cy, cw, ch), True, None]
         mo = cv2.moments(wimg, False)
         m00 = mo["m00"]
         if m00 <= 0:
             return None
         ox, oy = x0 + cx0, y0 + cy0
         uv = np.array((ox + mo["m10"] / m00, oy + mo["m01"] / m00))
-        centre = self._circle_centre(t, sel8, area, self.frame, outline)
         t.centroid = None
-        if centre is not None:
+        if self.cfg.limb_centre and t.limb_offset is not None and t.limb_frame == self.frame - 1:
+            # The limb fit needs a start near the ball's centre; last frame's centre moved
+            # with the blob is one (the offset from the centroid changes slowly), and it
+            # spares the outline's circle fit.
             t.centroid = uv
-            uv = np.array((ox + centre[0], oy + centre[1]))
-        return uv, area, (x0 + cx, y0 + cy, cw, ch), False
+            uv = uv + t.limb_offset
+        else:
+            centre = self._circle_centre(t, sel8, area, self.frame, outline)
+            if centre is not None:
+                t.centroid = uv
+                uv = np.array((ox + centre[0], oy + centre[1]))
+        limb = (g, sel8, x0 + cx0, y0 + cy0, x0, y0, self.frame) if self.cfg.limb_centre else None
+        return [uv, area, (x0 + cx, y0 + cy, cw, ch), False, limb]
 
     def _pick_blob(self, t: _Track, sub: np.ndarray, pc: tuple[float, float]):
         """The marker's connected blob in CAMSHIFT's crop: (mask (h, w) uint8 0/255 of the
@@ -417,7 +442,7 @@ class MultiMarkerTracker:
                 t.uv = found[0]
             return
         if found is not None:
-            uv, area, win, _ = found
+            uv, area, win = found[:3]
             if t.state == "tracked":
                 t.vel = a * (uv - t.uv) + (1 - a) * t.vel
             elif t.last_seen is not None and t.missing > 0:
@@ -542,6 +567,36 @@ class MultiMarkerTracker:
 
 _COARSE_MIN_AREA = 140 * 140  # px: smaller boxes are searched at full resolution at once
 _COARSE_MAX_BOXES = 24  # more colour patches than this: one full-resolution pass is cheaper
+
+
+def refine_on_limbs(measured: list[tuple[_Track, list | None]]) -> None:
+    """Move each measured centre onto its ball's limb (:func:`marker_limb.limb_centres`), all
+    markers of a tile (both views' windows, see :func:`window_gate.gate_windows`) in one
+    batch. measured: (track, result of :meth:`MultiMarkerTracker.measure`) pairs; a result's
+    centre (raw px) is replaced where the limb is measurable, the track's ``centroid`` then
+    keeping the centroid it came from."""
+    groups: dict[int, tuple[np.ndarray, list]] = {}
+    for t, f in measured:
+        if f is not None and f[4] is not None:
+            tile = f[4][0].tile
+            groups.setdefault(id(tile), (tile, []))[1].append((t, f))
+    for tile, group in groups.values():
+        items = []
+        for _, f in group:
+            g, blob, bx, by, x0, y0, _ = f[4]
+            col = g.col  # window (x0, y0) in the image = (col, 0) in the tile
+            h, w = g.mask.shape
+            items.append(((col, 0, col + w, h), blob, (bx - x0 + col, by - y0),
+                          (float(f[0][0]) - x0 + col, float(f[0][1]) - y0)))
+        for (t, f), c in zip(group, limb_centres(tile, items)):
+            if c is None:
+                t.limb_offset = None
+                continue
+            g, _, _, _, x0, y0, frame = f[4]
+            if t.centroid is None:
+                t.centroid = f[0]
+            f[0] = np.array((c[0] - g.col + x0, c[1] + y0))
+            t.limb_offset, t.limb_frame = f[0] - t.centroid, frame
 
 
 def find_candidates(bgr: np.ndarray, model: ColorModel, names: list[str], lut: np.ndarray | None = None,
@@ -970,8 +1025,10 @@ class StereoMarkerTracker:
         wl, wr = L.windows(left), R.windows(right)
         if wl or wr:
             gl, gr = gate_windows([(left, L.gate_items(wl)), (right, R.gate_items(wr))], L.cfg.min_extent)
-            L.finish(wl, gl)
-            R.finish(wr, gr)
+            fl, fr = L.measure(wl, gl), R.measure(wr, gr)
+            refine_on_limbs([(t, f) for (t, _), f in zip(wl, fl)] + [(t, f) for (t, _), f in zip(wr, fr)])
+            L.settle(wl, fl)
+            R.settle(wr, fr)
         self._recover_merged(left, right)
         lost_l = L.needing_search()
         lost_r = R.needing_search()

@@ -348,7 +348,7 @@ def test_marker_lost_in_one_view_is_searched_on_its_epipolar_row_only(monkeypatc
             tk.right.force_lost("ring")
         res = tk.update(left, right)
     assert res["ring"].state == "tracked"
-    assert np.linalg.norm(np.subtract(res["ring"].right.uv, truth["ring"]["right"]["uv"])) < 1.0
+    assert np.linalg.norm(np.subtract(res["ring"].right.uv, truth["ring"]["right"]["uv_center"])) < 0.6
     assert regions, "the right view searched for the ring marker"
     x, y, w, h = regions[0]
     H, W = frames[0][1].shape[:2]

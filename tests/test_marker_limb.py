@@ -1,0 +1,95 @@
+"""Limb-based marker centre: unbiased by the background behind the ball's edge."""
+
+import cv2
+import numpy as np
+
+from handrecon.marker_centre import fit_circle
+from handrecon.marker_limb import limb_centres
+
+SS = 8  # supersampling of the test renders
+
+
+def _render(centre, r, backgrounds, size=(48, 48), cover=None, blur=1.0):
+    """A shaded yellow ball, anti-aliased, over a background whose colour changes at x = c
+    (left, right), optionally under a skin-coloured bar from row ``cover`` down, then a
+    chroma blur like MJPG's. Returns (bgr (h, w, 3) uint8, ball mask of the HSV gate)."""
+    h, w = size
+    yy, xx = np.mgrid[0:h * SS, 0:w * SS]
+    x, y = (xx + 0.5) / SS - 0.5, (yy + 0.5) / SS - 0.5
+    img = np.empty((h * SS, w * SS, 3), np.float32)
+    img[:] = backgrounds[0]
+    img[x > centre[0] + 0.3 * r] = backgrounds[1]
+    d2 = (x - centre[0]) ** 2 + (y - centre[1]) ** 2
+    ball = d2 <= r * r
+    shade = np.clip(1.0 - 0.45 * (x - centre[0] + y - centre[1]) / (2 * r), 0.45, 1.0)  # lit from top-left
+    img[ball] = (np.array((30, 200, 220), np.float32) * shade[ball, None])
+    if cover is not None:
+        img[y >= cover] = (120, 150, 200)  # skin
+    small = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
+    ycc = cv2.cvtColor(small.astype(np.uint8), cv2.COLOR_BGR2YCrCb).astype(np.float32)
+    ycc[:, :, 1:] = cv2.GaussianBlur(ycc[:, :, 1:], (0, 0), blur)
+    bgr = cv2.cvtColor(np.clip(ycc, 0, 255).astype(np.uint8), cv2.COLOR_YCrCb2BGR)
+    hsv = cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)
+    mask = cv2.inRange(hsv, (20, 110, 60), (34, 255, 255))
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(mask)
+    big = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    return bgr, np.where(lab == big, np.uint8(255), np.uint8(0))
+
+
+def _centroid(mask):
+    m = cv2.moments(mask, True)
+    return np.array((m["m10"] / m["m00"], m["m01"] / m["m00"]))
+
+
+def _item(bgr, mask, start):
+    h, w = mask.shape
+    return ((0, 0, w, h), mask, (0, 0), (float(start[0]), float(start[1])))
+
+
+def test_limb_centre_is_not_pulled_by_the_background_behind_the_edge():
+    centre, r = (23.4, 24.7), 9.0
+    # Navy on the left, a light lilac on the right: the colour gate cuts the two limbs at
+    # different depths into their mixed pixels, so the mask's centroid moves sideways.
+    bgr, mask = _render(centre, r, [(60, 20, 20), (220, 170, 200)])
+    cen = _centroid(mask)
+    (got,) = limb_centres(bgr, [_item(bgr, mask, cen)])
+    assert got is not None
+    err = np.hypot(got[0] - centre[0], got[1] - centre[1])
+    assert err < 0.15, err
+    assert err < 0.5 * np.hypot(*(cen - centre))
+    assert abs(got[2] - r) < 0.5
+
+
+def test_limb_centre_of_a_partly_hidden_ball_from_its_circle_fit():
+    centre, r = (24.2, 22.6), 10.0
+    bgr, mask = _render(centre, r, [(60, 20, 20), (60, 20, 20)], cover=centre[1] + 0.4 * r)
+    fit = fit_circle(mask)
+    assert fit is not None
+    (got,) = limb_centres(bgr, [_item(bgr, mask, fit[:2])])
+    assert got is not None
+    assert np.hypot(got[0] - centre[0], got[1] - centre[1]) < 0.3
+    assert np.hypot(*(_centroid(mask) - centre)) > 1.5  # what the centroid alone would give
+
+
+def test_a_batch_gives_each_ball_what_it_gets_alone():
+    """Two balls side by side in one image, each bounded by its own box."""
+    a, ma = _render((23.4, 24.7), 9.0, [(60, 20, 20), (220, 170, 200)])
+    b, mb = _render((22.8, 23.1), 7.5, [(40, 90, 40), (40, 90, 40)])
+    tile = np.zeros((48, 100, 3), np.uint8)
+    tile[:, :48], tile[:, 52:] = a, b
+    items = [((0, 0, 48, 48), ma, (0, 0), tuple(_centroid(ma))),
+             ((52, 0, 100, 48), mb, (52, 0), tuple(_centroid(mb) + (52, 0)))]
+    both = limb_centres(tile, items)
+    alone_a = limb_centres(a, [_item(a, ma, _centroid(ma))])[0]
+    alone_b = limb_centres(b, [_item(b, mb, _centroid(mb))])[0]
+    np.testing.assert_allclose(both[0], alone_a, atol=1e-3)
+    np.testing.assert_allclose(np.subtract(both[1], (52, 0, 0)), alone_b, atol=1e-3)
+
+
+def test_no_centre_without_a_measurable_limb():
+    flat = np.full((40, 40, 3), (30, 200, 220), np.uint8)  # marker colour everywhere
+    disc = np.zeros((40, 40), np.uint8)
+    cv2.circle(disc, (20, 20), 8, 255, -1)
+    tiny = np.zeros((40, 40), np.uint8)
+    tiny[20:23, 20:23] = 255
+    assert limb_centres(flat, [_item(flat, disc, (20.0, 20.0)), _item(flat, tiny, (21.0, 21.0))]) == [None, None]
