@@ -12,8 +12,8 @@ truth (``rig.yaml``, ``truth.jsonl``):
 * autotune: whether every ``seed_uv`` lies on the right marker in frame 0 (else which
   marker / background it took);
 * tracking: per-finger tip RMSE (mm), tracked fraction of visible frames, frames to
-  re-acquire after each occlusion, wrong locks (tracked but > ``WRONG_PX`` from the true
-  rectified centroid), per-finger disparity bias / jitter (px) against the truth;
+  re-acquire after each occlusion, wrong locks (tracked but > ``WRONG_PX`` from both the
+  ball's true rectified centre and the centroid of its visible part), per-finger disparity bias / jitter (px) against the truth;
 * IK: clamped fraction per finger; joint median error.
 
 All figures are plain dicts (JSON-able) so the script can tabulate and store them.
@@ -441,7 +441,10 @@ def tracking_analysis(points_path: Path, session: Path, calib_path: Path) -> dic
             if not np.isfinite(tl).all():
                 continue
             el = float(np.linalg.norm(ul - tl))
-            is_wrong = el > WRONG_PX or float(np.linalg.norm(ur - trr)) > WRONG_PX
+            # Wrong: far from both the ball's centre (what the tracker measures) and the
+            # centroid of its visible part (they differ by up to ~5 px on a hidden 720p ball).
+            is_wrong = (min(el, float(np.linalg.norm(ul - cen_l[k]))) > WRONG_PX
+                        or min(float(np.linalg.norm(ur - trr)), float(np.linalg.norm(ur - cen_r[k]))) > WRONG_PX)
             d_meas = ul[0] - ur[0]
             if dmed.get(k) and d_meas > 0 and dmed[k] > 0:
                 out_ = abs(math.log(d_meas / dmed[k])) > math.log(1.25)

@@ -55,6 +55,11 @@ _STEPS = STEP * np.arange(1024, dtype=np.float32)
 # Rays run from the outside in, so the first mask sample is the mask's outer edge. The
 # steepest colour step is sought from SEARCH_OUT outside it to SEARCH_IN inside.
 _SOFF = np.arange(-int(round(SEARCH_OUT / STEP)), int(round(SEARCH_IN / STEP)) + 1) - GAP
+# Samples taken about the mask's edge (offsets from it along the ray): all that the step
+# search and the limb windows read.
+_Q0 = -int(_SOFF.min()) - (GAP - _HM - SHIFT)  # samples before the edge
+_Q = np.arange(-_Q0, max(int(_SOFF.max()) + 2 * GAP, int(_SOFF.max()) + GAP - _HM - SHIFT + _NW - 1) + 1)
+_P = _SOFF + _Q0  # the step search's positions in the samples taken
 
 Item = tuple[tuple[int, int, int, int], np.ndarray, tuple[int, int], tuple[float, float]]
 
@@ -104,20 +109,21 @@ def limb_centres(bgr: np.ndarray, items: list[Item]) -> list[tuple[float, float,
     np.minimum(np.maximum(my, lim[:, 1, None, None], out=my), lim[:, 3, None, None], out=my)
     R = N * N_RAYS
     mx, my = mx.reshape(R, J), my.reshape(R, J)
-    S = cv2.remap(bgr, mx, my, cv2.INTER_LINEAR).reshape(-1, 3)  # (R J, 3) uint8
-    # Only where the mask's edge is sought: it bounds the limb search (below), no more.
+    # The mask first: its outer edge on each ray bounds where the limb is sought, so the
+    # colours are sampled only from 10 samples outside it to 6 inside (17 of ~30).
     inside = cv2.remap(mask, mx, my, cv2.INTER_NEAREST) > 127
     rows = np.arange(R)
     jc = np.argmax(inside, axis=1)  # the mask's outer edge on each ray
     ok = inside[rows, jc]
-    # |colour step| over +-GAP samples centred at sample j + GAP, only where it is sought
-    jg = np.minimum(np.maximum(jc[:, None] + _SOFF, 0), J - 2 * GAP - 1) + (rows * J)[:, None]  # (R, NS)
-    dv = S[jg + 2 * GAP].astype(np.int32) - S[jg]
+    at = np.minimum(np.maximum(jc[:, None] + _Q, 0), J - 1) + (rows * J)[:, None]  # (R, NQ)
+    S = cv2.remap(bgr, mx.ravel()[at], my.ravel()[at], cv2.INTER_LINEAR)  # (R, NQ, 3) uint8
+    # |colour step| over +-GAP samples centred at sample jc + SOFF + GAP
+    dv = S[:, _P + 2 * GAP].astype(np.int32) - S[:, _P]  # (R, NS, 3)
     ks = np.argmax(np.einsum("ijk,ijk->ij", dv, dv), axis=1)
-    ia = jg[rows, ks] - rows * J + (GAP - _HM - SHIFT)  # outer end of each ray's limb window
-    ok &= (ia >= 0) & (ia + _NW <= np.repeat(Ji, N_RAYS))
-    ia = np.minimum(np.maximum(ia, 0), J - _NW)
-    Wn = S[(ia + rows * J)[:, None] + _WIN].astype(np.float32)  # (R, NW, 3), outside in
+    ia = _P[ks] + (GAP - _HM - SHIFT)  # outer end of each ray's limb window, in S
+    ja = jc + (ia - _Q0)  # the same on the ray
+    ok &= (ja >= 0) & (ja + _NW <= np.repeat(Ji, N_RAYS))
+    Wn = S[rows[:, None], ia[:, None] + _WIN].astype(np.float32)  # (R, NW, 3), outside in
     B = Wn[:, 0]
     d = Wn[:, -1] - B  # M - B
     dd = np.einsum("ij,ij->i", d, d)
@@ -126,7 +132,8 @@ def limb_centres(bgr: np.ndarray, items: list[Item]) -> list[tuple[float, float,
     # integral (0 and 1 at the ends) is how far inside the window's inner end the edge lies.
     Ws = Wn.reshape(R, -1).dot(_SUM)  # (R, 3): per channel, the window's sum
     sa = np.einsum("ij,ij->i", Ws - _NW * B, d) / np.maximum(dd, 1e-6)
-    te = T.ravel()[ia + (_NW - 1) + (rows // N_RAYS) * J] + STEP * (sa - 0.5)
+    ja = np.minimum(np.maximum(ja + (_NW - 1), 0), J - 1)  # the window's inner end
+    te = T.ravel()[ja + (rows // N_RAYS) * J] + STEP * (sa - 0.5)
     te = te.reshape(N, N_RAYS)  # limb distance from the start on each ray, px
     ok = ok.reshape(N, N_RAYS)
     n_ok = np.count_nonzero(ok, axis=1)

@@ -275,14 +275,17 @@ class MultiMarkerTracker:
 
         g: the window gated by :func:`window_gate.gate_windows` (its colour mask; the same
         with thin spurs opened away; its HSV and BGR pixels), its corner at (x0, y0) px in
-        the image.
-        The centroid is taken over the largest connected blob of ``clean`` in CAMSHIFT's
-        window (so a look-alike touching the window does not pull it) with each pixel
-        weighted by its saturation, ramping from the model's lower bound to the blob's
-        median: edge
-        pixels, part marker and part background, count in proportion. A binary mask would
-        lose more of the marker's shaded side than of its lit side (mixed with the
-        background, dark pixels desaturate sooner) and bias the centre towards the light.
+        the image. Returns [centre (2,) raw px, area px, CAMSHIFT's window (x, y, w, h),
+        merged, limb] or None; limb: what :func:`refine_on_limbs` needs to move the centre
+        onto the ball's limb (None when it will not).
+
+        The marker is the largest connected blob of ``clean`` in CAMSHIFT's window (so a
+        look-alike touching the window does not pull it). Its centroid weights each pixel
+        by its saturation, ramping from the model's lower bound to the blob's mean: edge
+        pixels, part marker and part background, count in proportion (a binary mask loses
+        more of the shaded side than of the lit side, and measured worse as the limb fit's
+        anchor too). The centre before the limb fit: last frame's limb centre moved with
+        that centroid, else the circle fit of a partly hidden disc, else the centroid.
         """
         mask, clean, hsv = g.mask, g.clean, g.hsv
         h, w = mask.shape
