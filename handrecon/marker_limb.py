@@ -48,8 +48,6 @@ _DY = np.sin(_ANG).astype(np.float32)[None, :, None]
 _A = np.stack([np.ones(N_RAYS), np.cos(_ANG), np.sin(_ANG)], 1)  # (K, 3): te = r + a c + b s
 _HM = int(round(HALF / STEP))
 _NW = 2 * _HM + 1                       # samples in a limb window
-_WIN = np.arange(_NW)
-_SUM = np.tile(np.eye(3, dtype=np.float32), (_NW, 1))  # (NW 3, 3): sums each channel
 _RIDGE = 1e-9 * np.eye(3)
 _STEPS = STEP * np.arange(1024, dtype=np.float32)
 # Rays run from the outside in, so the first mask sample is the mask's outer edge. The
@@ -118,19 +116,22 @@ def limb_centres(bgr: np.ndarray, items: list[Item]) -> list[tuple[float, float,
     at = np.minimum(np.maximum(jc[:, None] + _Q, 0), J - 1) + (rows * J)[:, None]  # (R, NQ)
     S = cv2.remap(bgr, mx.ravel()[at], my.ravel()[at], cv2.INTER_LINEAR)  # (R, NQ, 3) uint8
     # |colour step| over +-GAP samples centred at sample jc + SOFF + GAP
-    dv = S[:, _P + 2 * GAP].astype(np.int32) - S[:, _P]  # (R, NS, 3)
+    p0, p1 = int(_P[0]), int(_P[-1]) + 1  # the search positions are consecutive
+    dv = S[:, p0 + 2 * GAP:p1 + 2 * GAP].astype(np.int32) - S[:, p0:p1]  # (R, NS, 3)
     ks = np.argmax(np.einsum("ijk,ijk->ij", dv, dv), axis=1)
     ia = _P[ks] + (GAP - _HM - SHIFT)  # outer end of each ray's limb window, in S
     ja = jc + (ia - _Q0)  # the same on the ray
     ok &= (ja >= 0) & (ja + _NW <= np.repeat(Ji, N_RAYS))
-    Wn = S[rows[:, None], ia[:, None] + _WIN].astype(np.float32)  # (R, NW, 3), outside in
-    B = Wn[:, 0]
-    d = Wn[:, -1] - B  # M - B
+    B = S[rows, ia].astype(np.float32)  # the window's outer end: background
+    d = S[rows, ia + (_NW - 1)] - B  # its inner end, the marker: M - B
     dd = np.einsum("ij,ij->i", d, d)
     ok &= dd > MIN_CONTRAST ** 2
+    # The window's sum per channel from the samples' integral image (rows are rays: a
+    # row's running sum is the difference of two integral rows), no window gathered.
+    I = cv2.integral(S)  # (R + 1, NQ + 1, 3) int32
+    Ws = ((I[rows + 1, ia + _NW] - I[rows, ia + _NW]) - (I[rows + 1, ia] - I[rows, ia])).astype(np.float32)
     # sum of alpha over the window = (sum(p) - NW B).(M - B) / |M - B|^2; alpha's trapezoid
     # integral (0 and 1 at the ends) is how far inside the window's inner end the edge lies.
-    Ws = Wn.reshape(R, -1).dot(_SUM)  # (R, 3): per channel, the window's sum
     sa = np.einsum("ij,ij->i", Ws - _NW * B, d) / np.maximum(dd, 1e-6)
     ja = np.minimum(np.maximum(ja + (_NW - 1), 0), J - 1)  # the window's inner end
     te = T.ravel()[ja + (rows // N_RAYS) * J] + STEP * (sa - 0.5)
