@@ -1,8 +1,9 @@
 """`handrecon bench`: per-stage milliseconds per frame pair on a synthetic session.
 
 Four loops over the same AVI pair, side by side: decode only; the full loop without
-rendering on one thread; the same with the read-ahead thread `run` uses for files; the
-full loop with off-screen rendering of every frame. Figures are means over the pairs
+rendering on one thread (three passes, also reported per pair at its best pass); the same
+with the read-ahead thread `run` uses for files; the full loop with off-screen rendering
+of every frame. Figures are means over the pairs
 after the first (the first pair pays for whole-image acquisition).
 """
 
@@ -104,6 +105,7 @@ def _full_loop(session: Path, calib, colors, hand, n: int, render: bool, read_ah
     ms["after decode, median"] = 1000 * float(np.median(after))
     ms["after decode, p95"] = 1000 * float(np.percentile(after, 95))
     ms["pairs/s"] = 1.0 / float(np.mean(total)) if total else 0.0
+    ms["per pair"] = after
     return ms, ""
 
 
@@ -113,7 +115,7 @@ def bench_command(frames: int = 120, out_dir: Path = Path("bench_out")) -> None:
     cv2.setNumThreads(1)  # as `run` does: the per-marker windows are too small to share
     spec = SessionSpec(n_frames=max(30, int(frames)), board_pairs=12)
     session = ensure_session(Path(out_dir) / "session", spec)
-    bar = Progress("bench", total=6)
+    bar = Progress("bench", total=8)
     calib = _calibrate_quietly(session)
     colors = _colors(session)
     hand = load_hand_model(session / "hand.yaml")
@@ -121,13 +123,21 @@ def bench_command(frames: int = 120, out_dir: Path = Path("bench_out")) -> None:
     decode_s = _decode_only(session, spec.n_frames)
     bar.update(2, "loop without rendering, one thread")
     serial, _ = _full_loop(session, calib, colors, hand, spec.n_frames, render=False, read_ahead=False)
-    bar.update(3, "loop without rendering")
+    # The loop is deterministic, so each pair's least disturbed of three passes is its
+    # processing time with this shared machine's hiccups (up to ~40 %) taken out.
+    passes = [serial["per pair"]]
+    for k in range(2):
+        bar.update(3 + k, "loop without rendering, one thread, again")
+        passes.append(_full_loop(session, calib, colors, hand, spec.n_frames, render=False,
+                                 read_ahead=False)[0]["per pair"])
+    best = 1000 * np.min(np.array(passes), axis=0)
+    bar.update(5, "loop without rendering")
     plain, _ = _full_loop(session, calib, colors, hand, spec.n_frames, render=False)
-    bar.update(4, "loop with off-screen rendering")
+    bar.update(6, "loop with off-screen rendering")
     rendered, why = _full_loop(session, calib, colors, hand, spec.n_frames, render=True)
-    bar.update(5, "IK")
+    bar.update(7, "IK")
     ik = bench_ik(2000)
-    bar.update(6)
+    bar.update(8)
     bar.close()
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     w, h = calib.size
@@ -148,7 +158,8 @@ def bench_command(frames: int = 120, out_dir: Path = Path("bench_out")) -> None:
           f"(as `run` replays), {serial['pairs/s'] / decode_fps:.2f} on one thread "
           f"({serial['pairs/s']:.1f} pairs/s)")
     print(f"one thread: after decode {serial['after decode']:.3f} ms mean, "
-          f"{serial['after decode, median']:.3f} median")
+          f"{serial['after decode, median']:.3f} median; best of 3 passes per pair "
+          f"{best.mean():.3f} mean, {np.median(best):.3f} median, {np.percentile(best, 95):.3f} p95")
     print("read: the wait for the next pair; with read-ahead only the part of its decode "
           "that processing did not cover")
     if rendered is None:

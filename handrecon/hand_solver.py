@@ -126,7 +126,7 @@ class HandSolver:
         median; one frame in five may be an outlier (a marker briefly mis-measured), more
         means the hand is moving and the window slides on.
         """
-        med = {f: np.median([w[f] for w in self._window], axis=0) for f in FINGERS}
+        med = {f: _median_rows([w[f] for w in self._window]) for f in FINGERS}
         still = [w for w in self._window
                  if all(np.linalg.norm(w[f] - med[f]) <= START_STILL_MM for f in FINGERS)]
         allowed = len(self._window) // 5
@@ -247,3 +247,11 @@ def bench_ik(n: int = 2000, seed: int = 0, model: HandModel | None = None) -> di
         solver.update(fr)
     out["update_ms_per_frame"] = 1000.0 * (time.perf_counter() - t0) / len(frames)
     return out
+
+
+def _median_rows(rows: list[np.ndarray]) -> np.ndarray:
+    """Per-column median of (n, 3) points, as ``np.median(..., axis=0)`` (which imports
+    ``numpy.ma`` on its first call: ~17 ms inside the first frames of a run)."""
+    a = np.sort(np.asarray(rows, float), axis=0)
+    n = len(a)
+    return a[n // 2] if n % 2 else 0.5 * (a[n // 2 - 1] + a[n // 2])

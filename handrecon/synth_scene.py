@@ -440,6 +440,13 @@ def _render_objects(cam: Camera, bg: np.ndarray, prims: list[_Prim], ss: int, n_
         t = p.hit(o, rays[y0:y1, x0:x1])
         if k < n_markers:
             full_counts[k] = np.isfinite(t).sum()
+            uc, vc = truth[k]["uv_center"]
+            z = float(cam.depth(p.centre[None])[0])
+            rpx = cam.K[0, 0] * p.bound_r / math.sqrt(max(z * z - p.bound_r ** 2, 1e-9))
+            if uc - rpx < 0 or vc - rpx < 0 or uc + rpx > cam.width or vc + rpx > cam.height:
+                # Partly outside the frame: the rays cover only the part inside it, so the
+                # whole disc's count is its projected area (pinhole, on-axis: a few % off).
+                full_counts[k] = max(full_counts[k], math.pi * rpx * rpx * S)
         dsub = depth[y0 - Y0:y1 - Y0, x0 - X0:x1 - X0]
         isub = ids[y0 - Y0:y1 - Y0, x0 - X0:x1 - X0]
         upd = t < dsub

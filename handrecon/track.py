@@ -148,6 +148,15 @@ def _disparity_tol(d: float, age: int) -> float:
     return max(1.0, 0.015 * abs(d)) + 0.25 * (age - 1)
 
 
+def _median(values) -> float:
+    """Median of a handful of floats in plain Python: ``np.median`` costs ~30-50 us a call
+    (and its first call imports ``numpy.ma``, ~17 ms), which the per-frame searches pay
+    many times."""
+    o = sorted(float(v) for v in values)
+    m = len(o) // 2
+    return o[m] if len(o) % 2 else 0.5 * (o[m - 1] + o[m])
+
+
 def _clip_box(x0, y0, x1, y1, W, H):
     return max(0, int(x0)), max(0, int(y0)), min(W, int(math.ceil(x1))), min(H, int(math.ceil(y1)))
 
@@ -490,7 +499,7 @@ class MultiMarkerTracker:
         known = self.known()
         if not known or self.outer is None:
             return None
-        r = float(np.median([self.tracks[n].radius for n in known]))
+        r = _median([self.tracks[n].radius for n in known])
         P = np.array(list(known.values()))
         centre = P.mean(axis=0)
         spread = float(np.max(np.hypot(*(P - centre).T)))
@@ -529,7 +538,7 @@ class MultiMarkerTracker:
         # Markers 8 px in radius or more are sampled by every fourth pixel in the coarse
         # pass too (a disc of radius >= 2.9 px always holds one): a quarter of its work.
         held = [t.radius for t in self.tracks.values() if t.state != "lost"]
-        step = 4 if held and float(np.median(held)) >= 8.0 else 2
+        step = 4 if held and _median(held) >= 8.0 else 2
         return find_candidates(bgr, self.model, names, self.lut, self.cfg, region, coarse_step=step)
 
     def commit(self, chosen: dict[str, Candidate | None]) -> None:
@@ -814,8 +823,8 @@ def layout_cost(points: dict[str, np.ndarray], radii: dict[str, float],
     blob sizes, and distance to known seeds. Lower is more hand-like."""
     names = list(points)
     P = np.array([points[n] for n in names], float)
-    r = float(np.median([radii[n] for n in names]))
-    c = np.median(P, axis=0)
+    r = _median([radii[n] for n in names])
+    c = np.array([_median(P[:, 0]), _median(P[:, 1])])
     cost = float(np.mean(np.linalg.norm(P - c, axis=1))) / (6.0 * r) if len(P) > 1 else 0.0
     order = [n for n in FOUR if n in points]
     for a, b in zip(order, order[1:]):
@@ -823,7 +832,7 @@ def layout_cost(points: dict[str, np.ndarray], radii: dict[str, float],
     if "thumb" in points and "index" in points:
         cost += 0.5 * max(0.0, points["index"][0] - points["thumb"][0]) / (2 * r)
     areas = np.array([radii[n] for n in names]) ** 2
-    cost += 0.5 * float(np.mean(np.abs(np.log(areas / np.median(areas)))))
+    cost += 0.5 * float(np.mean(np.abs(np.log(areas / _median(areas)))))
     for n, s in (seeds or {}).items():
         if n in points:
             cost += float(np.linalg.norm(points[n] - s)) / (8.0 * r)
@@ -854,7 +863,7 @@ def reference_radius(cands: dict[str, list[Candidate]], seeds: dict[str, np.ndar
         else:
             c = max(cs, key=lambda c: c.skin)
         rs.append(c.radius)
-    return float(np.median(rs)) if rs else None
+    return _median(rs) if rs else None
 
 
 def plausible(cs: list[Candidate], r_ref: float | None, factor: float = 4.0) -> list[Candidate]:
@@ -877,7 +886,7 @@ def choose_mono(tr: MultiMarkerTracker, cands: dict[str, list[Candidate]]) -> di
     out: dict[str, Candidate | None] = {}
     if known:
         radii = [tr.tracks[n].radius for n in known]
-        r = float(np.median(radii))
+        r = _median(radii)
         centre = np.mean(list(known.values()), axis=0)
         spread = max([float(np.linalg.norm(p - centre)) for p in known.values()] + [0.0])
         reach = max(1.6 * spread, 14 * r)
@@ -896,7 +905,7 @@ def choose_mono(tr: MultiMarkerTracker, cands: dict[str, list[Candidate]]) -> di
                 # may exceed).
                 shift = [known[m] - seeds[m] for m in known if m in seeds]
                 if shift:
-                    ref = seeds[n] + np.median(np.array(shift), axis=0)
+                    ref = seeds[n] + np.array([_median(v) for v in zip(*shift)])
                     near = 6.0 * r
                     reach_n = np.inf
             others = [p for m, p in known.items() if m != n and tr.tracks[m].state == "tracked"]
@@ -987,10 +996,7 @@ def depth_consistent(disparity: np.ndarray, ok: np.ndarray, spread: float) -> np
         return good
     vals = [float(disparity[k]) for k in idx]
     for i, k in enumerate(idx):
-        # Median of a handful of floats in plain Python: np.median costs ~50 us a call.
-        o = sorted(vals[:i] + vals[i + 1:])
-        m = len(o) // 2
-        med = o[m] if len(o) % 2 else 0.5 * (o[m - 1] + o[m])
+        med = _median(vals[:i] + vals[i + 1:])
         if abs(vals[i] - med) > spread * abs(med):
             good[k] = False
     return good
@@ -1181,7 +1187,7 @@ class StereoMarkerTracker:
         disp = self._disparities()
         if len(disp) < 2:
             return
-        dref = float(np.median(disp))
+        dref = _median(disp)
         for V, P, is_left in ((self.left, self.right, True), (self.right, self.left, False)):
             tv, tp = V.tracks[n], P.tracks[n]
             if tp.state != "tracked" or tp.merged or tv.state == "tracked":
@@ -1286,7 +1292,7 @@ class StereoMarkerTracker:
             return None
         others = [v[0] for m_, v in self._disp.items() if m_ != n and V.frame - v[1] <= 1]
         if len(others) >= 2:
-            med = float(np.median(others))
+            med = _median(others)
             if abs(dnew - med) > self.max_disparity_spread * abs(med):
                 return None
         return c
@@ -1375,7 +1381,7 @@ class StereoMarkerTracker:
     def _acquire(self, left, right, lost_l, lost_r) -> None:
         L, R = self.left, self.right
         disp_known = self._disparities()
-        dref = float(np.median(disp_known)) if disp_known else None
+        dref = _median(disp_known) if disp_known else None
         # A re-found pair's disparity may differ from the hand's by up to ~35 % (the depth
         # test below): its blob may lie that much further from the hand in either view.
         margin = 0.4 * abs(dref) if dref else 0.0
@@ -1452,7 +1458,7 @@ class StereoMarkerTracker:
             ds = np.array([tg[1] for tg in tags.values()])
             if len(ds) < 2:
                 return 0.0
-            return 3.0 * float(np.mean(np.abs(np.log(ds / np.median(ds)))))
+            return 3.0 * float(np.mean(np.abs(np.log(ds / _median(ds)))))
 
         seeds = _seeds(self.model)
         r_ref = reference_radius({n: cl.get(n, []) for n in both}, seeds)

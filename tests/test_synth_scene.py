@@ -67,3 +67,19 @@ def test_background_clutter_contains_marker_colours_and_moves() -> None:
     assert (hsv[:, :, 1] > 150).mean() > 0.01  # saturated clutter, not just the markers
     diff = np.abs(frames[2][1].astype(int) - frames[0][1].astype(int)).max(axis=2) > 40
     assert diff.mean() > 0.001
+
+
+def test_a_marker_leaving_the_frame_is_not_counted_as_visible() -> None:
+    """The visible fraction is of the whole disc, also where the image ends: a hand moved
+    so that the thumb's ball straddles the left view's edge shows about half of it."""
+    rig = StereoRig.make(seed=2, width=320, height=240)
+    joints = hand_joints(np.array([rig.baseline_mm / 2, 0.0, 430.0]))
+    moved = joints
+    for _ in range(3):  # the lens distorts: a few steps put the ball's centre on the edge
+        u = rig.left.project(moved["thumb"][3][None])[0][0]
+        z = rig.left.depth(moved["thumb"][3][None])[0]
+        moved = {f: j + np.array([-u * z / rig.left.K[0, 0], 0.0, 0.0]) for f, j in moved.items()}
+    _, _, t = render_hand_pair(rig, moved, "classic", BackgroundSpec(), CLEAN, np.random.default_rng(0))
+    edge = t["thumb"]["left"]
+    assert abs(edge["uv_center"][0]) < 1.0
+    assert 0.3 < edge["visible"] < 0.7, edge["visible"]
