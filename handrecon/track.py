@@ -1070,24 +1070,28 @@ class StereoMarkerTracker:
                         if tpl is not None:
                             self._tpl[(is_left, n)] = tpl
         out = {}
+        # Python values once: numpy scalars and per-row calls cost ~10x in this loop.
+        has = (np.isfinite(lr).all(1) & np.isfinite(rr).all(1)).tolist()
+        lrl, rrl, okl = lr.tolist(), rr.tolist(), ok.tolist()
         for k, n in enumerate(self.names):
             a, b = ol[n], orr[n]
             if a.state == "tracked" and b.state == "tracked":
-                self.fail[n] = 0 if ok[k] else self.fail[n] + 1
+                self.fail[n] = 0 if okl[k] else self.fail[n] + 1
             if self.fail[n] >= self.max_fail:
                 L.force_lost(n)
                 R.force_lost(n)
                 self.fail[n] = 0
             if a.state == "lost" or b.state == "lost":
                 state = "lost"
-            elif a.state == "tracked" and b.state == "tracked" and ok[k]:
+            elif a.state == "tracked" and b.state == "tracked" and okl[k]:
                 state = "tracked"
             else:
                 state = "predicted"
-            has = np.isfinite(lr[k]).all() and np.isfinite(rr[k]).all()
-            out[n] = StereoMarker(a, b, tuple(map(float, lr[k])) if has else None,
-                                  tuple(map(float, rr[k])) if has else None,
-                                  float(abs(lr[k, 1] - rr[k, 1])) if has else None, bool(ok[k]), state)
+            if has[k]:
+                out[n] = StereoMarker(a, b, tuple(lrl[k]), tuple(rrl[k]), abs(lrl[k][1] - rrl[k][1]),
+                                      okl[k], state)
+            else:
+                out[n] = StereoMarker(a, b, None, None, None, okl[k], state)
         return out
 
     def _recover_merged(self, left: np.ndarray, right: np.ndarray) -> None:
