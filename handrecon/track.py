@@ -74,7 +74,10 @@ class TrackerConfig:
     min_extent: int = 2
     lost_after: int = 12
     min_pixels: int = 4
-    min_area_fraction: float = 0.1
+    # Under 30 % of its running size a blob is a sliver of a marker going behind
+    # something, or a speck of its colour the window now holds: its centre is not the
+    # marker's (0.1 let such specks be tracked for frames).
+    min_area_fraction: float = 0.3
     search_scale: float = 1.7
     outer_max: float = 0.5
     velocity_alpha: float = 0.7
@@ -1043,6 +1046,7 @@ class StereoMarkerTracker:
         lost_r = R.needing_search()
         if lost_l or lost_r:
             self._acquire(left, right, lost_l, lost_r)
+        self._pin_to_partner()
         ol, orr = L.observations(), R.observations()
         nan = (np.nan, np.nan)
         ul = np.array([ol[n].uv if ol[n].uv is not None else nan for n in self.names], float)
@@ -1093,6 +1097,27 @@ class StereoMarkerTracker:
             else:
                 out[n] = StereoMarker(a, b, None, None, None, okl[k], state)
         return out
+
+    def _pin_to_partner(self) -> None:
+        """A marker missed in one view while the other tracks it moves with the hand the
+        other view sees, not on along its last velocity (a finger may stop or turn while
+        hidden): its prediction is put on the partner's epipolar row at its last
+        disparity, moving with the partner's velocity, so the window searched next frame
+        is where it will show again rather than on whatever lies along the old path."""
+        L, R = self.left, self.right
+        sign = self.rect.max_disparity_sign()
+        for n in self.names:
+            last = self._disp.get(n)
+            if last is None or L.frame - last[1] > _STALE_DISPARITY_FRAMES or last[2] < 3:
+                continue
+            for V, P, is_left in ((L, R, True), (R, L, False)):
+                t, tp = V.tracks[n], P.tracks[n]
+                if t.state != "predicted" or t.merged or tp.state != "tracked" or tp.merged:
+                    continue
+                pu = (self.rect.right if is_left else self.rect.left)(tp.uv)[0]
+                x = pu[0] + sign * last[0] if is_left else pu[0] - sign * last[0]
+                t.uv = (self.rect.raw_left if is_left else self.rect.raw_right)(np.array([[x, pu[1]]]))[0]
+                t.vel = tp.vel.copy()
 
     def _recover_merged(self, left: np.ndarray, right: np.ndarray) -> None:
         """A marker that ran into a same-coloured look-alike in one view while the other
@@ -1411,12 +1436,13 @@ class StereoMarkerTracker:
         def dcost(d: float) -> float:
             return 3.0 * abs(math.log(d / dref)) if dref else 0.0
 
-        def not_merged(partner: MultiMarkerTracker, n: str, cs: list[Candidate]) -> list[Candidate]:
-            # CAMSHIFT's merged test against the marker's size in the view that holds it
-            # (both views see it at about one size): a blob this much bigger is the marker
-            # run into a look-alike, not a position.
+        def marker_sized(partner: MultiMarkerTracker, n: str, cs: list[Candidate]) -> list[Candidate]:
+            # Against the marker's size in the view that holds it (both views see it at
+            # about one size): a blob this much bigger is the marker run into a look-alike
+            # (CAMSHIFT's merged test); one under 30 % of it is a speck of its colour or
+            # the sliver of a mostly hidden marker, whose centre is not the marker's.
             a = partner.tracks[n].area
-            return [c for c in cs if a <= 0 or c.area <= max(1.8 * a, a + 25)]
+            return [c for c in cs if a <= 0 or 0.3 * a <= c.area <= max(1.8 * a, a + 25)]
 
         # One view still has the marker: take the other view's blob on its epipolar row.
         for names, want, have, cands, want_is_left in ((only_l, L, R, cl, True), (only_r, R, L, cr, False)):
@@ -1425,7 +1451,7 @@ class StereoMarkerTracker:
             for n in names:
                 ok_uv = rect_have(have.tracks[n].uv)[0]
                 best, bc = None, np.inf
-                for c in not_merged(have, n, cands.get(n, [])):
+                for c in marker_sized(have, n, cands.get(n, [])):
                     c_uv = rect_want(c.uv)[0]
                     d = float(c_uv[0] - ok_uv[0] if want_is_left else ok_uv[0] - c_uv[0]) * sign
                     if abs(c_uv[1] - ok_uv[1]) <= tol and d > 0 and dcost(d) < bc:

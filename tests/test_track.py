@@ -394,3 +394,59 @@ def test_marker_back_from_an_occlusion_next_to_its_neighbour_is_refound_at_once(
     assert r["reacquire_frames"] and max(r["reacquire_frames"]) <= 3
     assert r["tracked_fraction"] >= 0.95
     assert r["wrong_fraction"] <= 0.02
+
+
+def test_a_speck_of_its_colour_on_the_row_is_not_taken_for_a_hidden_marker() -> None:
+    """The left view loses the ring marker behind a grey ball (the right view still sees
+    it) while a speck of the ring's colour, a sixth of its size, shows next to it on the
+    same epipolar row at the same depth: the left view does not take the speck."""
+    from handrecon.synth_scene import Occluder, hand_joints
+
+    rig = StereoRig.make(seed=2)
+    frames, pal = _pose_frames(rig, [np.zeros(3)] * 3, [])
+    model = model_from_picks(frames[0][0], {f: frames[0][2][f]["left"]["uv"] for f in FINGERS})
+    tip = hand_joints(np.array([rig.baseline_mm / 2, 10.0, 420.0]))["ring"][3]
+    eye = rig.left.center
+    hide = Occluder(a=tip + 0.4 * (eye - tip), radius=10.0)
+    speck = Occluder(a=tip + np.array([-18.0, 0.0, 0.0]), radius=3.0, colour=pal["ring"])
+    hidden, _ = _pose_frames(rig, [np.zeros(3)] * 4, [hide, speck])
+    tk = StereoMarkerTracker(model, Rectifier.from_rig(rig))
+    for left, right, _, _ in frames:
+        assert tk.update(left, right)["ring"].state == "tracked"
+    for left, right, truth, _ in hidden:
+        assert truth["ring"]["left"]["visible"] < 0.2 < truth["ring"]["right"]["visible"]
+        r = tk.update(left, right)["ring"]
+        assert r.state != "tracked"
+        if r.left.state == "tracked":  # only on the marker itself, never on the speck
+            assert np.hypot(*np.subtract(r.left.uv, truth["ring"]["left"]["uv_center"])) < 3.0
+
+
+def test_a_marker_hidden_in_one_view_is_predicted_where_the_other_view_sees_it() -> None:
+    """The hand moves right, then turns back while the ring marker is hidden from the left
+    camera (the right one still sees it): the left prediction follows the hand back
+    along the right view's epipolar row instead of running on to the right, and the
+    marker is tracked again the frame it shows."""
+    from handrecon.synth_scene import Occluder, hand_joints
+
+    rig = StereoRig.make(seed=2)
+    xs = [0.0, 4.0, 8.0, 12.0, 8.0, 4.0, 0.0, -4.0]
+    hidden_at = {4, 5, 6}
+    centre = np.array([rig.baseline_mm / 2, 10.0, 420.0])
+    frames = []
+    for k, x in enumerate(xs):
+        occ = []
+        if k in hidden_at:
+            tip = hand_joints(centre + (x, 0.0, 0.0))["ring"][3]
+            occ = [Occluder(a=tip + 0.4 * (rig.left.center - tip), radius=10.0)]
+        (f,), _ = _pose_frames(rig, [np.array([x, 0.0, 0.0])], occ)
+        frames.append(f)
+    model = model_from_picks(frames[0][0], {f: frames[0][2][f]["left"]["uv"] for f in FINGERS})
+    tk = StereoMarkerTracker(model, Rectifier.from_rig(rig))
+    for k, (left, right, truth, _) in enumerate(frames):
+        r = tk.update(left, right)["ring"]
+        c = truth["ring"]["left"]["uv_center"]
+        if k in hidden_at:
+            assert truth["ring"]["left"]["visible"] < 0.2 and r.right.state == "tracked"
+            assert r.left.uv is not None and np.hypot(*np.subtract(r.left.uv, c)) < 3.0, (k, r.left.uv, c)
+        else:
+            assert r.state == "tracked", k
