@@ -83,11 +83,11 @@ class TrackerConfig:
     velocity_alpha: float = 0.7
     max_candidates: int = 3
     open_spurs: bool = True  # cut thin same-coloured stripes off a marker blob
+    # Each centre refined on the ball's limb by colour unmixing (see marker_limb): per-view
+    # error against the ball's centre 0.46 -> 0.18 px median, for ~0.5 ms a pair.
+    limb_centre: bool = True
     # OpenCV's mean shift compares the squared integer shift with round(eps^2): eps 1 stops
     # once the window stays put, eps < 0.71 never stops early (always the full count).
-    # Refine each centre on the ball's limb by colour unmixing (see marker_limb): ~2x less
-    # error against the ball's centre, at ~0.1 ms per marker-view.
-    limb_centre: bool = True
     camshift_criteria: tuple = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 10, 1.0)
 
 
@@ -101,6 +101,33 @@ class MarkerObservation:
     window: tuple[int, int, int, int]
     area: float = 0.0
     uv_centroid: tuple[float, float] | None = None  # when uv came from a circle fit
+
+
+@dataclass
+class _LimbJob:
+    """What :func:`refine_on_limbs` needs of one window: the gated window, the marker's
+    blob (h, w) uint8 with its corner at (bx, by) raw px, the window's corner (x0, y0)
+    raw px, and the tracker frame."""
+
+    g: GatedWindow
+    blob: np.ndarray
+    bx: int
+    by: int
+    x0: int
+    y0: int
+    frame: int
+
+
+@dataclass
+class _Measured:
+    """One window's result: centre (2,) raw px, blob area px, CAMSHIFT's window (x, y, w,
+    h), merged with a look-alike, and the limb refinement to run (None: none)."""
+
+    uv: np.ndarray
+    area: float
+    window: tuple[int, int, int, int]
+    merged: bool
+    limb: _LimbJob | None = None
 
 
 @dataclass
@@ -130,7 +157,7 @@ class _Track:
     last_seen: np.ndarray | None = None  # last tracked position, kept while lost
     r_fit: float | None = None  # marker radius px from recent circle fits
     whole: tuple[int, float] | None = None  # (frame, area px) of its last clearly whole disc
-    centroid: np.ndarray | None = None  # this frame's centroid when uv is a circle's centre
+    centroid: np.ndarray | None = None  # this frame's centroid when uv is a fitted centre
     fit_misses: int = 0
     limb_offset: np.ndarray | None = None  # (2,) px: last limb centre - its blob's centroid
     limb_frame: int = -1  # tracker frame of that limb centre
@@ -271,13 +298,13 @@ class MultiMarkerTracker:
         refine_on_limbs([(t, f) for (t, _), f in zip(wins, found)])
         self.settle(wins, found)
 
-    def measure(self, wins: list, gated: list) -> list:
+    def measure(self, wins: list, gated: list) -> list[_Measured | None]:
         """Each window's CAMSHIFT result (see :meth:`_camshift`), or None; no state changes
         but the circle fit's. Its centre is then refined (:func:`refine_on_limbs`, for both
         views' markers at once) and the tracks moved on (:meth:`settle`)."""
         return [None if g is None else self._camshift(t, g, b[0], b[1]) for (t, b), g in zip(wins, gated)]
 
-    def settle(self, wins: list, found: list) -> None:
+    def settle(self, wins: list, found: list[_Measured | None]) -> None:
         """Advance each window's track with its result from :meth:`measure`."""
         for (t, b), f in zip(wins, found):
             self._advance(t, f, b)
@@ -287,9 +314,7 @@ class MultiMarkerTracker:
 
         g: the window gated by :func:`window_gate.gate_windows` (its colour mask; the same
         with thin spurs opened away; its HSV and BGR pixels), its corner at (x0, y0) px in
-        the image. Returns [centre (2,) raw px, area px, CAMSHIFT's window (x, y, w, h),
-        merged, limb] or None; limb: what :func:`refine_on_limbs` needs to move the centre
-        onto the ball's limb (None when it will not).
+        the image. Returns a :class:`_Measured` or None.
 
         The marker is the largest connected blob of ``clean`` in CAMSHIFT's window (so a
         look-alike touching the window does not pull it). Its centroid weights each pixel
@@ -344,7 +369,7 @@ class MultiMarkerTracker:
                 if ww.sum() <= 0:
                     break
                 c = np.array([(ww * xx).sum() / ww.sum(), (ww * yy).sum() / ww.sum()])
-            return [np.array([x0 + cx0 + c[0], y0 + cy0 + c[1]]), area, (x0 + cx, y0 + cy, cw, ch), True, None]
+            return _Measured(np.array([x0 + cx0 + c[0], y0 + cy0 + c[1]]), area, (x0 + cx, y0 + cy, cw, ch), True)
         mo = cv2.moments(wimg, False)
         m00 = mo["m00"]
         if m00 <= 0:
@@ -363,8 +388,8 @@ class MultiMarkerTracker:
             if centre is not None:
                 t.centroid = uv
                 uv = np.array((ox + centre[0], oy + centre[1]))
-        limb = (g, sel8, x0 + cx0, y0 + cy0, x0, y0, self.frame) if self.cfg.limb_centre else None
-        return [uv, area, (x0 + cx, y0 + cy, cw, ch), False, limb]
+        return _Measured(uv, area, (x0 + cx, y0 + cy, cw, ch), False,
+                         _LimbJob(g, sel8, ox, oy, x0, y0, self.frame) if self.cfg.limb_centre else None)
 
     def _pick_blob(self, t: _Track, sub: np.ndarray, pc: tuple[float, float]):
         """The marker's connected blob in CAMSHIFT's crop: (mask (h, w) uint8 0/255 of the
@@ -442,22 +467,22 @@ class MultiMarkerTracker:
         self._wlut[name] = (ref, lut)
         return lut
 
-    def _advance(self, t: _Track, found, box) -> None:
+    def _advance(self, t: _Track, found: _Measured | None, box) -> None:
         a = self.cfg.velocity_alpha
         t.area_prev = t.area
-        t.jump = found[1] / t.area if found is not None and t.area > 0 else 1.0
-        t.merged = found is not None and bool(found[3])
-        if found is not None and found[3]:  # merged with a look-alike: estimate, not a fix
+        t.jump = found.area / t.area if found is not None and t.area > 0 else 1.0
+        t.merged = found is not None and found.merged
+        if found is not None and found.merged:  # merged with a look-alike: estimate, not a fix
             t.missing += 1
-            t.window = found[2]
+            t.window = found.window
             if t.missing > self.cfg.lost_after:
                 t.state, t.uv, t.vel, t.window = "lost", None, np.zeros(2), (0, 0, 0, 0)
             else:
                 t.state = "predicted"
-                t.uv = found[0]
+                t.uv = found.uv
             return
         if found is not None:
-            uv, area, win = found[:3]
+            uv, area, win = found.uv, found.area, found.window
             if t.state == "tracked":
                 t.vel = a * (uv - t.uv) + (1 - a) * t.vel
             elif t.last_seen is not None and t.missing > 0:
@@ -584,7 +609,7 @@ _COARSE_MIN_AREA = 140 * 140  # px: smaller boxes are searched at full resolutio
 _COARSE_MAX_BOXES = 24  # more colour patches than this: one full-resolution pass is cheaper
 
 
-def refine_on_limbs(measured: list[tuple[_Track, list | None]]) -> None:
+def refine_on_limbs(measured: list[tuple[_Track, _Measured | None]]) -> None:
     """Move each measured centre onto its ball's limb (:func:`marker_limb.limb_centres`), all
     markers of a tile (both views' windows, see :func:`window_gate.gate_windows`) in one
     batch. measured: (track, result of :meth:`MultiMarkerTracker.measure`) pairs; a result's
@@ -592,26 +617,26 @@ def refine_on_limbs(measured: list[tuple[_Track, list | None]]) -> None:
     keeping the centroid it came from."""
     groups: dict[int, tuple[np.ndarray, list]] = {}
     for t, f in measured:
-        if f is not None and f[4] is not None:
-            tile = f[4][0].tile
+        if f is not None and f.limb is not None:
+            tile = f.limb.g.tile
             groups.setdefault(id(tile), (tile, []))[1].append((t, f))
     for tile, group in groups.values():
         items = []
         for _, f in group:
-            g, blob, bx, by, x0, y0, _ = f[4]
-            col = g.col  # window (x0, y0) in the image = (col, 0) in the tile
-            h, w = g.mask.shape
-            items.append(((col, 0, col + w, h), blob, (bx - x0 + col, by - y0),
-                          (float(f[0][0]) - x0 + col, float(f[0][1]) - y0)))
+            j = f.limb
+            col = j.g.col  # the window's corner (x0, y0) in the image is (col, 0) in the tile
+            h, w = j.g.mask.shape
+            items.append(((col, 0, col + w, h), j.blob, (j.bx - j.x0 + col, j.by - j.y0),
+                          (float(f.uv[0]) - j.x0 + col, float(f.uv[1]) - j.y0)))
         for (t, f), c in zip(group, limb_centres(tile, items)):
             if c is None:
                 t.limb_offset = None
                 continue
-            g, _, _, _, x0, y0, frame = f[4]
+            j = f.limb
             if t.centroid is None:
-                t.centroid = f[0]
-            f[0] = np.array((c[0] - g.col + x0, c[1] + y0))
-            t.limb_offset, t.limb_frame = f[0] - t.centroid, frame
+                t.centroid = f.uv
+            f.uv = np.array((c[0] - j.g.col + j.x0, c[1] + j.y0))
+            t.limb_offset, t.limb_frame = f.uv - t.centroid, j.frame
 
 
 def find_candidates(bgr: np.ndarray, model: ColorModel, names: list[str], lut: np.ndarray | None = None,
