@@ -29,13 +29,12 @@ _GAP = 4  # zero columns between windows in the strip: no morphology reaches acr
 class GatedWindow:
     """One marker's window, views into shared strips: mask (h, w) uint8 0/255 after the
     neighbour search; clean, the same with thin spurs opened away (the marker's blob
-    outline restored, see :func:`gate_windows`); hsv and bgr (h, w, 3) uint8 of the same
-    pixels."""
+    outline restored, see :func:`gate_windows`); hsv (h, w, 3) uint8 of the same pixels;
+    the BGR pixels are ``tile[:h, col:col + w]``."""
 
     mask: np.ndarray
     clean: np.ndarray
     hsv: np.ndarray
-    bgr: np.ndarray
     tile: np.ndarray  # (th, tw, 3) uint8 BGR: every window of the call, side by side
     col: int  # this window's first column in ``tile`` (its rows start at 0)
 
@@ -106,8 +105,7 @@ def gate_windows(views: list[tuple[np.ndarray, list[tuple[int, list, Box | None,
         opened[k] = cv2.bitwise_and(cv2.dilate(core, _ellipse(3)), strip)
     for (_, v, _, _, ks, i), a, w, h in zip(items, offs, widths, heights):
         m = strip[:h, a:a + w]
-        out[v][i] = GatedWindow(m, opened[ks][:h, a:a + w] if ks else m, hsv[:h, a:a + w],
-                                tile[:h, a:a + w], tile, a)
+        out[v][i] = GatedWindow(m, opened[ks][:h, a:a + w] if ks else m, hsv[:h, a:a + w], tile, a)
     return out
 
 

@@ -75,6 +75,7 @@ def test_gate_windows_equals_each_window_on_its_own(seed: int) -> None:
             x0, y0, x1, y1 = box
             np.testing.assert_array_equal(g.hsv, cv2.cvtColor(np.ascontiguousarray(bgr[y0:y1, x0:x1]),
                                                               cv2.COLOR_BGR2HSV))
+            np.testing.assert_array_equal(g.tile[:y1 - y0, g.col:g.col + x1 - x0], bgr[y0:y1, x0:x1])
 
 
 def test_opening_cuts_a_touching_stripe_and_keeps_the_disc_outline() -> None:
