@@ -13,7 +13,8 @@ truth (``rig.yaml``, ``truth.jsonl``):
   marker / background it took);
 * tracking: per-finger tip RMSE (mm), tracked fraction of visible frames, frames to
   re-acquire after each occlusion, wrong locks (tracked but > ``WRONG_PX`` from both the
-  ball's true rectified centre and the centroid of its visible part), per-finger disparity bias / jitter (px) against the truth;
+  ball's true rectified centre and the centroid of its visible part), per-finger
+  disparity bias / jitter (px) against the truth;
 * IK: clamped fraction per finger; joint median error.
 
 All figures are plain dicts (JSON-able) so the script can tabulate and store them.
