@@ -95,7 +95,9 @@ def limb_centres(bgr: np.ndarray, items: list[Item]) -> list[tuple[float, float,
         mask[oy:oy + bh, ox:ox + bw] |= blob
         lim[n] = (x0, y0, x1 - 1, y1 - 1, sx, sy)
     r0 = np.sqrt(np.array(areas, np.float32) / np.float32(math.pi))
-    Ji = np.ceil((1.05 * r0 + 3.0) / STEP).astype(int)  # samples per ray, from 1.6 r0 + 3 in
+    # Samples per ray, from 1.6 r0 + 3 in: to 0.55 r0, and at least the 10 px that the
+    # search about the mask's edge reads (small, far markers: rays run on past the start).
+    Ji = np.ceil(np.maximum(1.05 * r0 + 3.0, 10.0) / STEP).astype(int)
     J = int(Ji.max())
     if J > len(_STEPS) or J < _NW + 2 * GAP + 4:
         return out

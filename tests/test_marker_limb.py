@@ -2,6 +2,7 @@
 
 import cv2
 import numpy as np
+import pytest
 
 from handrecon.marker_centre import fit_circle
 from handrecon.marker_limb import limb_centres
@@ -46,8 +47,9 @@ def _item(bgr, mask, start):
     return ((0, 0, w, h), mask, (0, 0), (float(start[0]), float(start[1])))
 
 
-def test_limb_centre_is_not_pulled_by_the_background_behind_the_edge():
-    centre, r = (23.4, 24.7), 9.0
+@pytest.mark.parametrize("r", [4.5, 9.0])  # a far marker (or a small camera) and one at 45 cm
+def test_limb_centre_is_not_pulled_by_the_background_behind_the_edge(r):
+    centre = (23.4, 24.7)
     # Navy on the left, a light lilac on the right: the colour gate cuts the two limbs at
     # different depths into their mixed pixels, so the mask's centroid moves sideways.
     bgr, mask = _render(centre, r, [(60, 20, 20), (220, 170, 200)])
