@@ -187,6 +187,18 @@ def _median(values) -> float:
     return o[m] if len(o) % 2 else 0.5 * (o[m - 1] + o[m])
 
 
+def _row_x(partner_x: float, d: float, is_left: bool) -> float:
+    """Rectified x in one view of a point at rectified x ``partner_x`` in the other view,
+    at disparity ``d`` = x_left - x_right (rectified px, signed as the rig gives it)."""
+    return partner_x + d if is_left else partner_x - d
+
+
+def _row_disparity(x: float, partner_x: float, is_left: bool) -> float:
+    """The disparity x_left - x_right of rectified x ``x`` in one view against
+    ``partner_x`` in the other (the inverse of :func:`_row_x`)."""
+    return x - partner_x if is_left else partner_x - x
+
+
 def _clip_box(x0, y0, x1, y1, W, H):
     return max(0, int(x0)), max(0, int(y0)), min(W, int(math.ceil(x1))), min(H, int(math.ceil(y1)))
 
@@ -1130,7 +1142,6 @@ class StereoMarkerTracker:
         disparity, moving with the partner's velocity, so the window searched next frame
         is where it will show again rather than on whatever lies along the old path."""
         L, R = self.left, self.right
-        sign = self.rect.max_disparity_sign()
         for n in self.names:
             last = self._disp.get(n)
             if last is None or L.frame - last[1] > _STALE_DISPARITY_FRAMES or last[2] < 3:
@@ -1140,7 +1151,7 @@ class StereoMarkerTracker:
                 if t.state != "predicted" or t.merged or tp.state != "tracked" or tp.merged:
                     continue
                 pu = (self.rect.right if is_left else self.rect.left)(tp.uv)[0]
-                x = pu[0] + sign * last[0] if is_left else pu[0] - sign * last[0]
+                x = _row_x(pu[0], last[0], is_left)
                 t.uv = (self.rect.raw_left if is_left else self.rect.raw_right)(np.array([[x, pu[1]]]))[0]
                 t.vel = tp.vel.copy()
 
@@ -1250,8 +1261,7 @@ class StereoMarkerTracker:
             if tpl is None:
                 return
             prect = (self.rect.right if is_left else self.rect.left)(tp.uv)[0]
-            sign = self.rect.max_disparity_sign()
-            x = prect[0] + sign * dref if is_left else prect[0] - sign * dref
+            x = _row_x(prect[0], self.rect.max_disparity_sign() * dref, is_left)
             to_raw = self.rect.raw_left if is_left else self.rect.raw_right
             guess = to_raw(np.array([[x, prect[1]]]))[0]
             bgr = left if is_left else right
@@ -1262,7 +1272,7 @@ class StereoMarkerTracker:
             self._tpl[(not is_left, n)] = tpl
             V.tracks[n].area_prev = V.tracks[n].area_prev or tp.area
             d_rect = (self.rect.left if is_left else self.rect.right)(found[0])[0]
-            d = float(d_rect[0] - prect[0]) if is_left else float(prect[0] - d_rect[0])
+            d = _row_disparity(float(d_rect[0]), float(prect[0]), is_left)
             uv = self._search_on_row(V, n, bgr, prect, d, is_left)
             if uv is not None:
                 V.take(n, uv, tp.area)
@@ -1300,7 +1310,7 @@ class StereoMarkerTracker:
         to_rect = rect.left if is_left else rect.right
         to_raw = rect.raw_left if is_left else rect.raw_right
         row = float(pr[1])
-        x = float(pr[0] + dl) if is_left else float(pr[0] - dl)
+        x = _row_x(float(pr[0]), dl, is_left)
         c = to_raw(np.array([[x, row]]))[0]
         t = V.tracks[n]
         r = max(2.0, math.sqrt(t.area_prev / math.pi))
@@ -1341,7 +1351,7 @@ class StereoMarkerTracker:
         if not disc.any() or float(m[disc].mean()) < 0.6:
             return None
         cr = to_rect(c)[0]
-        dnew = float(cr[0] - pr[0]) if is_left else float(pr[0] - cr[0])
+        dnew = _row_disparity(float(cr[0]), float(pr[0]), is_left)
         if abs(dnew - dl) > _disparity_tol(dl, age):
             return None
         others = [v[0] for m_, v in self._disp.items() if m_ != n and V.frame - v[1] <= 1]
@@ -1421,7 +1431,7 @@ class StereoMarkerTracker:
             row = self.row_tol + 2.0  # the pairing's row tolerance, and a little
             ends = []
             for d in (0.6 * abs(dref), 1.45 * abs(dref)):
-                x = pu[0] + sign * d if is_left else pu[0] - sign * d
+                x = _row_x(pu[0], sign * d, is_left)
                 ends += [[x, pu[1] - row], [x, pu[1] + row]]
             q = to_raw(np.array(ends, float))
             pad = 1.5 * r + 4  # the whole blob around a centre on the band
@@ -1478,7 +1488,7 @@ class StereoMarkerTracker:
                 best, bc = None, np.inf
                 for c in marker_sized(have, n, cands.get(n, [])):
                     c_uv = rect_want(c.uv)[0]
-                    d = float(c_uv[0] - ok_uv[0] if want_is_left else ok_uv[0] - c_uv[0]) * sign
+                    d = _row_disparity(float(c_uv[0]), float(ok_uv[0]), want_is_left) * sign
                     if abs(c_uv[1] - ok_uv[1]) <= tol and d > 0 and dcost(d) < bc:
                         best, bc = c, dcost(d)
                 want.commit({n: best})
