@@ -3,8 +3,8 @@
 Four loops over the same AVI pair, side by side: decode only; the full loop without
 rendering on one thread (three passes, also reported per pair at its best pass); the same
 with the read-ahead thread `run` uses for files; the full loop with off-screen rendering
-of every frame. Figures are means over the pairs
-after the first (the first pair pays for whole-image acquisition).
+of every frame. Figures are means over the pairs after the first (the first pair pays
+for whole-image acquisition).
 """
 
 from __future__ import annotations

@@ -47,6 +47,7 @@ from .marker_centre import fit_circle
 from .marker_limb import limb_centres
 from .marker_template import Template, cut_template, find_template
 from .segment import channel_luts, forward_neighbour_filter, gate_bits, hsv_boxes, ring_fraction, skin_mask
+from .stereo_match import Rectifier, rectify_pairs
 from .window_gate import GatedWindow, gate_windows
 
 STATES = ("tracked", "predicted", "lost")
@@ -1068,8 +1069,6 @@ class StereoMarkerTracker:
         self._tpl: dict[tuple[bool, str], Template] = {}  # (is_left, name): last clean look
 
     def update(self, left: np.ndarray, right: np.ndarray) -> dict[str, StereoMarker]:
-        from .stereo_match import rectify_pairs
-
         L, R = self.left, self.right
         wl, wr = L.windows(left), R.windows(right)
         if wl or wr:
@@ -1365,8 +1364,6 @@ class StereoMarkerTracker:
         """Where the rows disagree because one view fitted a circle (a partly hidden ball)
         and the other did not, pair the two centroids instead: the same estimator in both
         views. Updates ``ol``/``orr``, ``lr``/``rr`` and ``ok`` in place."""
-        from .stereo_match import rectify_pairs
-
         for k, n in enumerate(self.names):
             a, b = ol[n], orr[n]
             if ok[k] or a.state != "tracked" or b.state != "tracked":
@@ -1555,7 +1552,6 @@ def bench_markers(frames: int = 60, width: int = 640, height: int = 480, seed: i
 
     from .autotune import model_from_picks
     from .rig import StereoRig
-    from .stereo_match import Rectifier
     from .synth_scene import FINGERS, BackgroundSpec, SequenceSpec, render_sequence
 
     rig = StereoRig.make(seed=seed, width=width, height=height)
@@ -1600,8 +1596,6 @@ def evaluate_tracking(rig, frames: list, model: ColorModel, min_visible: float =
     of the ball's visible pixels. ``reacquire`` lists, for every
     occlusion end (visible again after >= 2 hidden frames), the frames until tracked.
     """
-    from .stereo_match import Rectifier
-
     tk = StereoMarkerTracker(model, Rectifier.from_rig(rig), config)
     errs, cerrs, visible, tracked, wrong = [], [], 0, 0, 0
     hidden = {n: 0 for n in model.names()}
