@@ -87,6 +87,9 @@ class TrackerConfig:
     # Each centre refined on the ball's limb by colour unmixing (see marker_limb): per-view
     # error against the ball's centre 0.46 -> 0.18 px median, for ~0.5 ms a pair.
     limb_centre: bool = True
+    # Missing from both views for longer than this many frames: searched for on every
+    # other frame only (see StereoMarkerTracker._searches_due); None: every frame.
+    search_every_after: int | None = 4
     # OpenCV's mean shift compares the squared integer shift with round(eps^2): eps 1 stops
     # once the window stays put, eps < 0.71 never stops early (always the full count).
     camshift_criteria: tuple = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 10, 1.0)
@@ -1078,8 +1081,7 @@ class StereoMarkerTracker:
             L.settle(wl, fl)
             R.settle(wr, fr)
         self._recover_merged(left, right)
-        lost_l = L.needing_search()
-        lost_r = R.needing_search()
+        lost_l, lost_r = self._searches_due(L.needing_search(), R.needing_search())
         if lost_l or lost_r:
             self._acquire(left, right, lost_l, lost_r)
         self._pin_to_partner()
@@ -1133,6 +1135,24 @@ class StereoMarkerTracker:
             else:
                 out[n] = StereoMarker(a, b, None, None, None, okl[k], state)
         return out
+
+    def _searches_due(self, lost_l: list[str], lost_r: list[str]) -> tuple[list[str], list[str]]:
+        """The searches to run this frame. A marker missing from both views for more than
+        ``search_every_after`` frames while others are held is searched for on every
+        other frame: it is behind something, or was never put on, and each search of
+        the hand's surroundings in both views costs 0.5-1 ms. Re-acquisition after an
+        occlusion waits at most one frame more; short gaps are searched every frame."""
+        k = self.left.cfg.search_every_after
+        if k is None or self.left.frame % 2 == 0 or not (lost_l and lost_r):
+            return lost_l, lost_r
+        L, R = self.left, self.right
+        if not any(L.tracks[n].state == "tracked" and R.tracks[n].state == "tracked" for n in self.names):
+            return lost_l, lost_r
+        skip = {n for n in lost_l if n in lost_r
+                and L.frame - max(L.tracks[n].seen_frame, R.tracks[n].seen_frame) > k}
+        if not skip:
+            return lost_l, lost_r
+        return [n for n in lost_l if n not in skip], [n for n in lost_r if n not in skip]
 
     def _pin_to_partner(self) -> None:
         """A marker missed in one view while the other tracks it moves with the hand the
@@ -1313,18 +1333,32 @@ class StereoMarkerTracker:
         c = to_raw(np.array([[x, row]]))[0]
         t = V.tracks[n]
         r = max(2.0, math.sqrt(t.area_prev / math.pi))
+        H, W = bgr.shape[:2]
+        rd = 0.9 * r  # the disc the result is checked on (see below)
+        search = int(max(4.0, 0.5 * r)) + 2
+        # The result must be a disc mostly of the marker's colour within ``search`` px
+        # of here: with too few such pixels around (the marker hidden in this view, the
+        # usual case) nothing can pass, and the look's search (~0.25 ms) is spared.
+        half = rd + search + 2
+        x0, y0, x1, y1 = _clip_box(c[0] - half, c[1] - half, c[0] + half + 1, c[1] + half + 1, W, H)
+        if x1 - x0 < 4 or y1 - y0 < 4:
+            return None
+        near = gate_bits(cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2HSV), V.lut) & np.uint8(1 << t.bit)
+        # (at the border, only the part of the disc inside the image is checked)
+        inside = (min(c[0] + rd, W) - max(c[0] - rd, 0)) * (min(c[1] + rd, H) - max(c[1] - rd, 0))
+        if cv2.countNonZero(near) < 0.5 * math.pi / 4 * max(inside, 0.0):
+            return None
         # Its look in this view, else in the other (a few degrees apart: the same ball).
         tpl = self._tpl.get((is_left, n)) or self._tpl.get((not is_left, n))
         found = None
         if tpl is not None and V.frame - tpl.frame <= _LOOK_FRAMES:
-            found = find_template(bgr, tpl, c, int(max(4.0, 0.5 * r)) + 2, _MIN_LOOK_SCORE)
+            found = find_template(bgr, tpl, c, search, _MIN_LOOK_SCORE)
         guided = found is not None and found[1] >= _MIN_LOOK_SCORE
         if guided:
             cr = to_rect(found[0])[0]
             c = to_raw(np.array([[cr[0], row]]))[0]
         elif age > 1 or need_look:
             return None  # an old or young disparity and nothing recognisable there
-        H, W = bgr.shape[:2]
         half = 2.5 * r + 3
         x0, y0, x1, y1 = _clip_box(c[0] - half, c[1] - half, c[0] + half + 1, c[1] + half + 1, W, H)
         if x1 - x0 < 4 or y1 - y0 < 4:
@@ -1334,7 +1368,6 @@ class StereoMarkerTracker:
         yy, xx = np.mgrid[y0:y1, x0:x1].astype(np.float32)
         # A disc a little smaller than the marker: centred on the marker it holds only
         # marker pixels, so the look-alike behind it pulls only once the disc is off-centre.
-        rd = 0.9 * r
         for _ in range(0 if guided else 4):
             w = m * (((xx - c[0]) ** 2 + (yy - c[1]) ** 2) <= rd * rd)
             s = float(w.sum())
