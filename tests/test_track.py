@@ -450,3 +450,41 @@ def test_a_marker_hidden_in_one_view_is_predicted_where_the_other_view_sees_it()
             assert r.left.uv is not None and np.hypot(*np.subtract(r.left.uv, c)) < 3.0, (k, r.left.uv, c)
         else:
             assert r.state == "tracked", k
+
+
+def test_a_marker_hidden_from_both_cameras_is_searched_every_other_frame_and_refound(monkeypatch) -> None:
+    """The ring marker is behind a ball in front of both cameras for 10 frames. After the
+    first few the search for it (the dearest step of a frame) runs on every other frame
+    only, and the frame after it shows again it is tracked."""
+    import handrecon.track as track_mod
+    from handrecon.synth_scene import Occluder, hand_joints
+
+    rig = StereoRig.make(seed=2)
+    centre = np.array([rig.baseline_mm / 2, 10.0, 420.0])
+    tip = hand_joints(centre)["ring"][3]
+    mid = 0.5 * (rig.left.center + rig.right.center)
+    hidden_at = range(3, 13)
+    (clear,), _ = _pose_frames(rig, [np.zeros(3)], [])
+    (hidden,), _ = _pose_frames(rig, [np.zeros(3)], [Occluder(a=tip + 0.15 * (mid - tip), radius=16.0)])
+    assert max(hidden[2]["ring"]["left"]["visible"], hidden[2]["ring"]["right"]["visible"]) < 0.05
+    model = model_from_picks(clear[0], {f: clear[2][f]["left"]["uv"] for f in FINGERS})
+    tk = StereoMarkerTracker(model, Rectifier.from_rig(rig))
+    searched = []
+    real = track_mod.find_candidates
+
+    def spy(bgr, model_, names, lut=None, cfg=None, region=None, *a, **k):
+        if "ring" in names and region is not None:
+            searched.append(tk.left.frame)
+        return real(bgr, model_, names, lut, cfg, region, *a, **k)
+
+    monkeypatch.setattr(track_mod, "find_candidates", spy)
+    states = []
+    for k in range(16):
+        left, right, _, _ = hidden if k in hidden_at else clear
+        states.append(tk.update(left, right)["ring"].state)
+    assert all(s == "tracked" for s in states[:3]) and "tracked" not in states[3:13]
+    frames_searched = sorted(set(searched))
+    late = [f for f in frames_searched if 9 <= f <= 13]  # hidden at tracker frames 4-13
+    assert frames_searched and len(late) <= 3  # every frame would be 5
+    assert states[13] == "tracked" or states[14] == "tracked"
+    assert all(s == "tracked" for s in states[14:])
