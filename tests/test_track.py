@@ -421,11 +421,23 @@ def test_a_speck_of_its_colour_on_the_row_is_not_taken_for_a_hidden_marker() -> 
             assert np.hypot(*np.subtract(r.left.uv, truth["ring"]["left"]["uv_center"])) < 3.0
 
 
-def test_a_marker_hidden_in_one_view_is_predicted_where_the_other_view_sees_it() -> None:
+def _swapped(rect: Rectifier, rig: StereoRig) -> Rectifier:
+    """The rig's rectification with the cameras' roles swapped: the tracker's "left" is the
+    camera on the right, so disparities (x_left - x_right) come out negative."""
+    R = rig.R.T
+    T = -R @ rig.T
+    R1, R2, P1, P2, *_ = cv2.stereoRectify(rig.right.K, rig.right.dist, rig.left.K, rig.left.dist,
+                                           rig.size, R, T.reshape(3, 1), alpha=0.0)
+    return Rectifier(rig.right.K, rig.right.dist, R1, P1, rig.left.K, rig.left.dist, R2, P2)
+
+
+@pytest.mark.parametrize("swapped", [False, True])
+def test_a_marker_hidden_in_one_view_is_predicted_where_the_other_view_sees_it(swapped: bool) -> None:
     """The hand moves right, then turns back while the ring marker is hidden from the left
-    camera (the right one still sees it): the left prediction follows the hand back
-    along the right view's epipolar row instead of running on to the right, and the
-    marker is tracked again the frame it shows."""
+    camera (the right one still sees it): the hidden view's prediction follows the hand
+    back along the other view's epipolar row instead of running on to the right, and the
+    marker is tracked again the frame it shows. Also with the cameras given the other way
+    round (negative disparities)."""
     from handrecon.synth_scene import Occluder, hand_joints
 
     rig = StereoRig.make(seed=2)
@@ -440,14 +452,18 @@ def test_a_marker_hidden_in_one_view_is_predicted_where_the_other_view_sees_it()
             occ = [Occluder(a=tip + 0.4 * (rig.left.center - tip), radius=10.0)]
         (f,), _ = _pose_frames(rig, [np.array([x, 0.0, 0.0])], occ)
         frames.append(f)
-    model = model_from_picks(frames[0][0], {f: frames[0][2][f]["left"]["uv"] for f in FINGERS})
-    tk = StereoMarkerTracker(model, Rectifier.from_rig(rig))
+    first = frames[0][1] if swapped else frames[0][0]
+    model = model_from_picks(first, {f: frames[0][2][f]["right" if swapped else "left"]["uv"] for f in FINGERS})
+    rect = Rectifier.from_rig(rig)
+    tk = StereoMarkerTracker(model, _swapped(rect, rig) if swapped else rect)
+    assert tk.rect.max_disparity_sign() == (-1.0 if swapped else 1.0)
     for k, (left, right, truth, _) in enumerate(frames):
-        r = tk.update(left, right)["ring"]
+        r = tk.update(right, left)["ring"] if swapped else tk.update(left, right)["ring"]
+        hidden, seen = (r.right, r.left) if swapped else (r.left, r.right)
         c = truth["ring"]["left"]["uv_center"]
         if k in hidden_at:
-            assert truth["ring"]["left"]["visible"] < 0.2 and r.right.state == "tracked"
-            assert r.left.uv is not None and np.hypot(*np.subtract(r.left.uv, c)) < 3.0, (k, r.left.uv, c)
+            assert truth["ring"]["left"]["visible"] < 0.2 and seen.state == "tracked"
+            assert hidden.uv is not None and np.hypot(*np.subtract(hidden.uv, c)) < 3.0, (k, hidden.uv, c)
         else:
             assert r.state == "tracked", k
 
