@@ -271,7 +271,14 @@ class MultiMarkerTracker:
         """Track the markers that have a position, inside their windows."""
         wins = self.windows(bgr)
         if wins:
-            self.finish(wins, gate_windows([(bgr, self.gate_items(wins))], self.cfg.min_extent)[0])
+            gated = gate_windows([(bgr, self.gate_items(wins))], self.cfg.min_extent)[0]
+            found = self.measure(wins, gated)
+            cut = self.widen_cut(wins, gated, found)
+            if cut:
+                self.remeasure(wins, found, cut, gate_windows(
+                    [(bgr, self.gate_items([wins[k] for k in cut]))], self.cfg.min_extent)[0])
+            refine_on_limbs([(t, f) for (t, _), f in zip(wins, found)])
+            self.settle(wins, found)
 
     def gate_items(self, wins: list) -> list[tuple[int, list, tuple[int, int, int, int] | None, int]]:
         """(bit, HSV boxes, box, opening size) per window for :func:`window_gate.gate_windows`:
@@ -307,30 +314,67 @@ class MultiMarkerTracker:
             out.append((t, (x0, y0, x1, y1) if x1 - x0 >= 2 and y1 - y0 >= 2 else None))
         return out
 
-    def finish(self, wins: list, gated: list) -> None:
-        """CAMSHIFT and centres of the windows from :meth:`windows`, gated by
-        :func:`window_gate.gate_windows`: :meth:`measure`, then :meth:`settle`."""
-        found = self.measure(wins, gated)
-        refine_on_limbs([(t, f) for (t, _), f in zip(wins, found)])
-        self.settle(wins, found)
-
     def measure(self, wins: list, gated: list) -> list[_Measured | None]:
         """Each window's CAMSHIFT result (see :meth:`_camshift`), or None; no state changes
         but the circle fit's. Its centre is then refined (:func:`refine_on_limbs`, for both
         views' markers at once) and the tracks moved on (:meth:`settle`)."""
         return [None if g is None else self._camshift(t, g, b[0], b[1]) for (t, b), g in zip(wins, gated)]
 
+    def widen_cut(self, wins: list, gated: list, found: list[_Measured | None]) -> list[int]:
+        """Windows the marker ran out of (it moved further than predicted: a hand starting
+        off from rest, a sudden turn): nothing or under 70 % of the marker found, and
+        marker colour on a window edge that is not the image's. Each such window, in place
+        in ``wins``, becomes one 1.6x the size centred on that colour (not held to the
+        outer rectangle, which the marker may have left too). Returns their indices: gate
+        them again and :meth:`remeasure`. A blob cut at the window's edge was either
+        refused (under 30 % of the marker) or, worse, measured off-centre."""
+        out = []
+        H, W = self._size
+        for k, ((t, b), g, f) in enumerate(zip(wins, gated, found)):
+            if b is None or g is None or t.area <= 0 or (f is not None and (f.merged or f.area >= 0.7 * t.area)):
+                continue
+            m = g.mask
+            x0, y0, x1, y1 = b
+            if not ((x0 > 0 and m[:, 0].any()) or (y0 > 0 and m[0].any())
+                    or (x1 < W and m[:, -1].any()) or (y1 < H and m[-1].any())):
+                continue
+            mo = cv2.moments(m, True)
+            if mo["m00"] <= 0:
+                continue
+            cx, cy = x0 + mo["m10"] / mo["m00"], y0 + mo["m01"] / mo["m00"]
+            half = 0.8 * max(x1 - x0, y1 - y0)
+            nb = _clip_box(cx - half, cy - half, cx + half + 1, cy + half + 1, W, H)
+            if nb[2] - nb[0] < 2 or nb[3] - nb[1] < 2:
+                continue
+            wins[k] = (t, nb)
+            out.append(k)
+        return out
+
+    def remeasure(self, wins: list, found: list[_Measured | None], idx: list[int], gated: list) -> None:
+        """CAMSHIFT again in the windows :meth:`widen_cut` widened (``gated``: theirs, in
+        the order of ``idx``), from the marker colour's centre; a bigger blob than the
+        first pass's replaces it in ``found``."""
+        for k, g in zip(idx, gated):
+            t, (x0, y0, x1, y1) = wins[k]
+            if g is None:
+                continue
+            f = self._camshift(t, g, x0, y0, start=(0.5 * (x0 + x1), 0.5 * (y0 + y1)))
+            if f is not None and (found[k] is None or f.area > found[k].area):
+                found[k] = f
+
     def settle(self, wins: list, found: list[_Measured | None]) -> None:
         """Advance each window's track with its result from :meth:`measure`."""
         for (t, b), f in zip(wins, found):
             self._advance(t, f, b)
 
-    def _camshift(self, t: _Track, g: GatedWindow, x0: int, y0: int):
+    def _camshift(self, t: _Track, g: GatedWindow, x0: int, y0: int,
+                  start: tuple[float, float] | None = None):
         """CAMSHIFT from the predicted window, then the marker's sub-pixel centre.
 
         g: the window gated by :func:`window_gate.gate_windows` (its colour mask; the same
         with thin spurs opened away; its HSV and BGR pixels), its corner at (x0, y0) px in
-        the image. Returns a :class:`_Measured` or None.
+        the image; start: where CAMSHIFT starts (x, y) px in the image, by default the
+        track's prediction. Returns a :class:`_Measured` or None.
 
         The marker is the largest connected blob of ``clean`` in CAMSHIFT's window (so a
         look-alike touching the window does not pull it). Its centroid weights each pixel
@@ -342,8 +386,11 @@ class MultiMarkerTracker:
         """
         mask, clean, hsv = g.mask, g.clean, g.hsv
         h, w = mask.shape
-        (ux, uy), (vx, vy) = t.uv.tolist(), t.vel.tolist()  # Python floats: numpy scalars cost ~10x
-        px, py = ux + vx - x0, uy + vy - y0
+        if start is None:
+            (ux, uy), (vx, vy) = t.uv.tolist(), t.vel.tolist()  # Python floats: numpy scalars cost ~10x
+            px, py = ux + vx - x0, uy + vy - y0
+        else:
+            px, py = start[0] - x0, start[1] - y0
         r = t.radius * 1.6 + 1
         wx0, wy0 = max(int(px - r), 0), max(int(py - r), 0)
         wx1, wy1 = min(int(px + r) + 2, w), min(int(py + r) + 2, h)
@@ -1077,6 +1124,12 @@ class StereoMarkerTracker:
         if wl or wr:
             gl, gr = gate_windows([(left, L.gate_items(wl)), (right, R.gate_items(wr))], L.cfg.min_extent)
             fl, fr = L.measure(wl, gl), R.measure(wr, gr)
+            cut_l, cut_r = L.widen_cut(wl, gl, fl), R.widen_cut(wr, gr, fr)
+            if cut_l or cut_r:
+                g2l, g2r = gate_windows([(left, L.gate_items([wl[k] for k in cut_l])),
+                                         (right, R.gate_items([wr[k] for k in cut_r]))], L.cfg.min_extent)
+                L.remeasure(wl, fl, cut_l, g2l)
+                R.remeasure(wr, fr, cut_r, g2r)
             refine_on_limbs([(t, f) for (t, _), f in zip(wl, fl)] + [(t, f) for (t, _), f in zip(wr, fr)])
             L.settle(wl, fl)
             R.settle(wr, fr)

@@ -504,3 +504,20 @@ def test_a_marker_hidden_from_both_cameras_is_searched_every_other_frame_and_ref
     assert frames_searched and len(late) <= 3  # every frame would be 5
     assert states[13] == "tracked" or states[14] == "tracked"
     assert all(s == "tracked" for s in states[14:])
+
+
+@pytest.mark.parametrize("jump", [(0.0, -15.0), (11.0, 10.0), (-13.0, -6.0)])
+def test_a_hand_starting_off_from_rest_is_followed_out_of_its_windows(jump) -> None:
+    """The hand holds still, then moves ~15 px in one frame: every marker leaves much of its
+    search window (sized for a still hand). The windows the markers ran out of are
+    widened the same frame, and every marker is tracked where it was drawn."""
+    tr = MultiMarkerTracker(_model())
+    for _ in range(5):
+        obs = tr.update(_draw(_layout()))
+    assert all(o.state == "tracked" for o in obs.values())
+    moved = _layout(jump)
+    obs = tr.update(_draw(moved))
+    for n, o in obs.items():
+        assert o.state == "tracked", n
+        # (measured in the cut window instead, the thumb was 0.87 px off)
+        assert np.linalg.norm(np.subtract(o.uv, moved[n])) < 0.2, (n, o.uv, moved[n])
