@@ -42,17 +42,22 @@ two swept back); 0 <= y < 1 the line b = -2a - 3 from (-2, 1) to (-3/2, 0) (the 
 "y = 2x - 3" has lost the sign: with a < 0 only this line joins its neighbours);
 y < 0 the circle a^2 + b^2 = (3/2)^2. A target outside is moved to the nearest point of this
 boundary (the thesis's "projection"), and reported as clamped.
+
+:func:`solve_finger` returns a :class:`FingerSolution`; :func:`solve_finger_floats` is the same
+solver handing back plain floats, for the per-frame loop (HandSolver), where building small
+numpy arrays per finger cost more than the search itself.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 _PI = math.pi
-_NAN_JOINTS = np.full((4, 3), np.nan)
+_NAN = math.nan
 
 
 @dataclass
@@ -87,15 +92,39 @@ class FingerSolution:
         return self.flag
 
 
-def finger_fk(base: np.ndarray, u: float, theta1: float, beta: float, alpha: float) -> np.ndarray:
-    """Forward kinematics: (4, 3) mm in H (base, P1, P2, tip) from the three angles (rad)."""
-    bx, by, bz = (float(c) for c in base)
+class FingerPose(NamedTuple):
+    """The solver's answer in plain floats, before it becomes joints (see FingerSolution).
+
+    tip: (a, b) in thesis units, the in-plane target actually used (after clamping), or
+    None when the input was unusable (then the angles and residual are NaN).
+    """
+
+    theta1: float
+    beta: float
+    alpha: float
+    tip: tuple[float, float] | None
+    iterations: int
+    clamped: bool
+    converged: bool
+    residual: float
+    flag: str = ""
+
+
+def _chain(theta1: float, beta: float, alpha: float) -> tuple[float, float, float, float, float, float]:
+    """In-plane (a, b) of P1, P2 and the tip, thesis units, from the three angles (rad)."""
     p1a = math.sin(theta1)
     p1b = math.cos(theta1)
     p2a = p1a + math.sin(theta1 + beta)
     p2b = p1b + math.cos(theta1 + beta)
     ta = p2a + math.sin(theta1 + beta + alpha)
     tb = p2b + math.cos(theta1 + beta + alpha)
+    return p1a, p1b, p2a, p2b, ta, tb
+
+
+def finger_fk(base: np.ndarray, u: float, theta1: float, beta: float, alpha: float) -> np.ndarray:
+    """Forward kinematics: (4, 3) mm in H (base, P1, P2, tip) from the three angles (rad)."""
+    bx, by, bz = (float(c) for c in base)
+    p1a, p1b, p2a, p2b, ta, tb = _chain(theta1, beta, alpha)
     return np.array([[bx, by, bz],
                      [bx, by + u * p1b, bz + u * p1a],
                      [bx, by + u * p2b, bz + u * p2a],
@@ -216,25 +245,45 @@ def _pose_rel(th: float, D: float) -> tuple[float, float]:
     return alpha, beta
 
 
-def _result(base, u, tA, tB, theta_t, th, alpha, beta, iters, clamped, converged, residual, flag):
-    theta1 = theta_t + th
-    joints = finger_fk(base, u, theta1, beta, alpha)
-    # The tip comes out of the chain within float rounding; pin it to the target exactly.
-    joints[3, 1] = base[1] + u * tB
-    joints[3, 2] = base[2] + u * tA
-    return FingerSolution(joints=joints, theta1=theta1, beta=beta, alpha=alpha,
-                          iterations=iters, clamped=clamped, converged=converged,
-                          residual=residual, flag=flag, target=joints[3].copy())
+def _result(tA, tB, theta_t, th, alpha, beta, iters, clamped, converged, residual, flag) -> FingerPose:
+    return FingerPose(theta_t + th, beta, alpha, (tA, tB), iters, clamped, converged, residual, flag)
 
 
-def _flagged(base, reason: str, clamped: bool = False) -> FingerSolution:
+def _flagged(reason: str) -> FingerPose:
+    return FingerPose(_NAN, _NAN, _NAN, None, 0, False, False, _NAN, reason)
+
+
+def floats3(v) -> tuple[float, float, float]:
+    """(x, y, z) as Python floats from any 3-vector (array, list, tuple); raises TypeError or
+    ValueError when ``v`` is not one, exactly as unpacking ``float(c) for c in v`` would."""
+    if type(v) is np.ndarray and v.ndim == 1 and v.dtype.kind in "fi":
+        v = v.tolist()  # Python floats: much cheaper to unpack than numpy scalars
+    x, y, z = v
+    return float(x), float(y), float(z)
+
+
+def _joint_floats(bx: float, by: float, bz: float, u: float, pose: FingerPose) -> list[float]:
+    """Joints of a solved pose as 12 floats, mm in H: x, y, z of base, P1, P2, tip."""
+    # As _chain, without the tip: it comes out of the chain only within float rounding, so
+    # it is pinned to the target exactly.
+    p1a = math.sin(pose.theta1)
+    p1b = math.cos(pose.theta1)
+    p2a = p1a + math.sin(pose.theta1 + pose.beta)
+    p2b = p1b + math.cos(pose.theta1 + pose.beta)
+    tA, tB = pose.tip
+    return [bx, by, bz,
+            bx, by + u * p1b, bz + u * p1a,
+            bx, by + u * p2b, bz + u * p2a,
+            bx, by + u * tB, bz + u * tA]
+
+
+def _flagged_floats(base) -> list[float]:
+    """NaN joints (12 floats) for an unusable input, keeping the base when it is a finite (3,)."""
+    out = [_NAN] * 12
     b = np.asarray(base, dtype=float).reshape(-1)[:3]
-    j = _NAN_JOINTS.copy()
     if b.shape == (3,) and np.isfinite(b).all():
-        j[0] = b
-    return FingerSolution(joints=j, theta1=math.nan, beta=math.nan, alpha=math.nan,
-                          iterations=0, clamped=clamped, converged=False,
-                          residual=math.nan, flag=reason, target=None)
+        out[:3] = b.tolist()
+    return out
 
 
 def solve_finger(target: np.ndarray, base: np.ndarray, u: float,
@@ -254,27 +303,53 @@ def solve_finger(target: np.ndarray, base: np.ndarray, u: float,
     appended (difference = |alpha/beta - q|, inf when beta <= 0).
     Never raises for bad numbers: a flagged result (``flag`` set, NaN joints) instead.
     """
-    try:
-        tx, ty, tz = (float(c) for c in target)
-        bx, by, bz = (float(c) for c in base)
-        u = float(u)
-        c0, c1, c2 = (float(c) for c in coupling)
-    except (TypeError, ValueError):
-        return _flagged(np.full(3, np.nan), "target, base, u or coupling is not numeric")
-    if not all(math.isfinite(v) for v in (tx, ty, tz)):
-        return _flagged(base, "target is not finite (NaN/inf)")
-    if not all(math.isfinite(v) for v in (bx, by, bz, c0, c1, c2)):
-        return _flagged(base, "base or coupling is not finite (NaN/inf)")
-    if not (u > 0.0 and math.isfinite(u)):
-        return _flagged(base, f"phalanx length must be positive, got {u}")
-    if method not in ("root", "thesis"):
-        return _flagged(base, f"unknown method {method!r} (root or thesis)")
-    max_iterations = max(1, int(max_iterations))
-    basev = (bx, by, bz)
+    flat, p = solve_finger_floats(target, base, u, coupling, dift, max_iterations, method, d_from, trace)
+    joints = np.array(flat).reshape(4, 3)
+    return FingerSolution(joints=joints, theta1=p.theta1, beta=p.beta, alpha=p.alpha,
+                          iterations=p.iterations, clamped=p.clamped, converged=p.converged,
+                          residual=p.residual, flag=p.flag,
+                          target=None if p.tip is None else joints[3].copy())
 
-    # Into the finger plane (x held at the base's), in units of u: a along z_H, b along y_H.
-    a0 = (tz - bz) / u
-    b0 = (ty - by) / u
+
+def solve_finger_floats(target, base, u: float,
+                        coupling: tuple[float, float, float] | list[float] = (0.23, 1.73, 1.5),
+                        dift: float = 0.5, max_iterations: int = 24,
+                        method: str = "root", d_from: str = "base",
+                        trace: list | None = None) -> tuple[list[float], FingerPose]:
+    """:func:`solve_finger` without the numpy wrapping, for the per-frame loop.
+
+    Same arguments and outcome. Returns (joints as 12 floats, mm in H: x, y, z of base, P1,
+    P2, tip, NaN when the input is unusable; the pose's angles, counts and flag). Plain
+    floats because building small numpy arrays would cost more than the search itself.
+    """
+    try:
+        tx, ty, tz = floats3(target)
+        bx, by, bz = floats3(base)
+        u = float(u)
+        c0, c1, c2 = floats3(coupling)
+    except (TypeError, ValueError):
+        return [_NAN] * 12, _flagged("target, base, u or coupling is not numeric")
+    isf = math.isfinite
+    if not (isf(tx) and isf(ty) and isf(tz)):
+        pose = _flagged("target is not finite (NaN/inf)")
+    elif not (isf(bx) and isf(by) and isf(bz) and isf(c0) and isf(c1) and isf(c2)):
+        pose = _flagged("base or coupling is not finite (NaN/inf)")
+    elif not (u > 0.0 and isf(u)):
+        pose = _flagged(f"phalanx length must be positive, got {u}")
+    elif method not in ("root", "thesis"):
+        pose = _flagged(f"unknown method {method!r} (root or thesis)")
+    else:
+        # Into the finger plane (x held at the base's), in units of u: a along z_H, b along y_H.
+        pose = _solve_plane((tz - bz) / u, (ty - by) / u, c0, c1, c2, dift,
+                            max(1, int(max_iterations)), method, d_from, trace)
+    if pose.tip is None:
+        return _flagged_floats(base), pose
+    return _joint_floats(bx, by, bz, u, pose), pose
+
+
+def _solve_plane(a0: float, b0: float, c0: float, c1: float, c2: float, dift: float,
+                 max_iterations: int, method: str, d_from: str, trace) -> FingerPose:
+    """The finger search for the in-plane target (a0, b0), thesis units (validated input)."""
     tA, tB, clamped = clamp_to_solution_space(a0, b0)
     D = math.hypot(tA, tB)
     d = D / 3.0
@@ -282,21 +357,21 @@ def solve_finger(target: np.ndarray, base: np.ndarray, u: float,
     if D < 1e-9:
         # Every pose with the tip on the base is the same folded triangle (alpha = beta = 2pi/3).
         a = b = 2.0 * _PI / 3.0
-        return _result(basev, u, tA, tB, 0.0, 0.0, a, b, 0, clamped, abs(1.0 - q) <= dift,
+        return _result(tA, tB, 0.0, 0.0, a, b, 0, clamped, abs(1.0 - q) <= dift,
                        abs(1.0 - q), "target at the finger base: folded pose, coupling not enforced")
     theta_t = math.atan2(tA, tB)
     if D >= 3.0 - 1e-12:
         # Full reach: the only pose is the straight finger; alpha = beta = 0 meets the coupling
         # in the limit, so the residual is reported as 0.
-        return _result(basev, u, tA * 3.0 / D, tB * 3.0 / D, theta_t, 0.0, 0.0, 0.0, 0,
+        return _result(tA * 3.0 / D, tB * 3.0 / D, theta_t, 0.0, 0.0, 0.0, 0,
                        clamped, True, 0.0, "")
     if q <= 0.0:
         flag = f"coupling gives q(d) = {q:.3g} <= 0 at d = {d:.3f}: no pose can meet it"
-        return _closest_by_scan(basev, u, tA, tB, theta_t, D, q, clamped, flag)
+        return _closest_by_scan(tA, tB, theta_t, D, q, clamped, flag)
     if method == "thesis":
-        return _solve_thesis(basev, u, tA, tB, theta_t, D, (c0, c1, c2), q, dift, max_iterations,
+        return _solve_thesis(tA, tB, theta_t, D, (c0, c1, c2), q, dift, max_iterations,
                              clamped, d_from == "p1", trace)
-    return _solve_root(basev, u, tA, tB, theta_t, D, q, dift, max_iterations, clamped, trace)
+    return _solve_root(tA, tB, theta_t, D, q, dift, max_iterations, clamped, trace)
 
 
 def _residual(alpha: float, beta: float, q: float) -> float:
@@ -315,14 +390,14 @@ def _scan(D: float, q: float, n: int = 12):
     return out
 
 
-def _closest_by_scan(base, u, tA, tB, theta_t, D, q, clamped, flag, iters=0):
+def _closest_by_scan(tA, tB, theta_t, D, q, clamped, flag, iters=0):
     samples = _scan(D, q) if D <= 1.0 else [
         (th, 0.0, *_pose_rel(th, D))
         for th in (-_reach_half_width(D) * k / 23.0 for k in range(24))]
     best = min(samples, key=lambda s: (_residual(s[2], s[3], q), abs(s[1])))
     th, _, al, be = best
     r = _residual(al, be, q)
-    return _result(base, u, tA, tB, theta_t, th, al, be, iters + len(samples), clamped, False,
+    return _result(tA, tB, theta_t, th, al, be, iters + len(samples), clamped, False,
                    r if math.isfinite(r) else math.nan, flag)
 
 
@@ -332,8 +407,8 @@ def _reach_half_width(D: float) -> float:
     return _PI if c <= -1.0 else math.acos(min(1.0, c))
 
 
-def _solve_root(base, u, tA, tB, theta_t, D, q, dift, max_iter, clamped,
-                trace=None) -> FingerSolution:
+def _solve_root(tA, tB, theta_t, D, q, dift, max_iter, clamped,
+                trace=None) -> FingerPose:
     if D > 1.0:
         lo = -_reach_half_width(D)
         al, be = _pose_rel(lo, D)
@@ -353,7 +428,7 @@ def _solve_root(base, u, tA, tB, theta_t, D, q, dift, max_iter, clamped,
                 bracket = (s1, s0)
                 break
         if bracket is None:
-            return _closest_by_scan(base, u, tA, tB, theta_t, D, q, clamped,
+            return _closest_by_scan(tA, tB, theta_t, D, q, clamped,
                                     "no pose meets the coupling for this target; closest kept")
         (lo, glo, _, _), (hi, ghi, _, _) = bracket
     # Illinois regula falsi on g = alpha - q beta over [lo, hi]; g(lo), g(hi) of opposite sign.
@@ -362,7 +437,7 @@ def _solve_root(base, u, tA, tB, theta_t, D, q, dift, max_iter, clamped,
     n = 0
     while n < max_iter:
         th = (lo * ghi - hi * glo) / (ghi - glo) if ghi != glo else 0.5 * (lo + hi)
-        if not (min(lo, hi) < th < max(lo, hi)):
+        if not (lo < th < hi or hi < th < lo):
             th = 0.5 * (lo + hi)
         al, be = _pose_rel(th, D)
         n += 1
@@ -387,11 +462,11 @@ def _solve_root(base, u, tA, tB, theta_t, D, q, dift, max_iter, clamped,
     r, th, al, be = best  # type: ignore[misc]
     conv = r <= dift
     flag = "" if conv else f"coupling not met within {max_iter} iterations; closest kept"
-    return _result(base, u, tA, tB, theta_t, th, al, be, iters + n, clamped, conv, r, flag)
+    return _result(tA, tB, theta_t, th, al, be, iters + n, clamped, conv, r, flag)
 
 
-def _solve_thesis(base, u, tA, tB, theta_t, D, coupling, q, dift, max_iter, clamped,
-                  d_from_p1=False, trace=None) -> FingerSolution:
+def _solve_thesis(tA, tB, theta_t, D, coupling, q, dift, max_iter, clamped,
+                  d_from_p1=False, trace=None) -> FingerPose:
     """Thesis 3.1.4.1.1 step iii-x: theta1 = theta/2, then halve or grow by half.
 
     ``iterations`` counts the poses evaluated (the thesis's loop count, Table 1 rows); a
@@ -434,15 +509,13 @@ def _solve_thesis(base, u, tA, tB, theta_t, D, coupling, q, dift, max_iter, clam
         theta1 = theta1 * 1.5 if grow else theta1 * 0.5
     if best is None or not math.isfinite(best[0]):
         q = coupling[0] + coupling[1] * D / 3.0 + coupling[2] * (D / 3.0) ** 2
-        fallback = _solve_root(base, u, tA, tB, theta_t, D, q, dift, max_iter, clamped)
-        fallback.iterations += n
-        fallback.converged = False
-        fallback.flag = "thesis search found no valid pose; root solver's pose kept"
-        return fallback
+        fallback = _solve_root(tA, tB, theta_t, D, q, dift, max_iter, clamped)
+        return fallback._replace(iterations=fallback.iterations + n, converged=False,
+                                 flag="thesis search found no valid pose; root solver's pose kept")
     r, th, al, be = best
     conv = r <= dift
     flag = "" if conv else f"coupling not met within {max_iter} iterations; closest kept"
-    return _result(base, u, tA, tB, theta_t, th, al, be, n, clamped, conv, r, flag)
+    return _result(tA, tB, theta_t, th, al, be, n, clamped, conv, r, flag)
 
 
 def coupled_angles(theta1: float, beta: float,

@@ -15,6 +15,7 @@ and per-finger angles give all joints, with the start pose exactly as the solver
 
 from __future__ import annotations
 
+import math
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -23,9 +24,9 @@ from typing import Mapping
 import numpy as np
 
 from . import FINGERS
-from .finger_ik import coupled_angles, finger_fk, in_solution_space, solve_finger
+from .finger_ik import coupled_angles, finger_fk, in_solution_space, solve_finger, solve_finger_floats
 from .hand_model import HandModel, base_layout, camera_to_hand, default_hand_model, hand_to_camera
-from .thumb_ik import solve_thumb, thumb_fk, thumb_params_from_direction
+from .thumb_ik import solve_thumb, solve_thumb_floats, thumb_fk, thumb_params_from_direction
 
 
 # A start-pose frame counts only while every fingertip stays this close to the median of
@@ -55,6 +56,11 @@ class HandPose:
 def _as_point(p) -> np.ndarray | None:
     if p is None:
         return None
+    if type(p) is np.ndarray and p.shape == (3,) and p.dtype == np.float64:
+        # The tracker's own (3,) points, every frame: checked on Python floats, which is
+        # several times cheaper than np.asarray + np.isfinite on a 3-vector.
+        x, y, z = p.tolist()
+        return p if (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)) else None
     try:
         a = np.asarray(p, dtype=float).reshape(3)
     except (TypeError, ValueError):
@@ -133,28 +139,35 @@ class HandSolver:
         return still if len(still) >= len(self._window) - allowed else None
 
     def _solve(self, pts: dict[str, np.ndarray | None]) -> HandPose:
+        # The live loop's hot path: all tips go to H in one call, the solvers work on plain
+        # floats, and all joints come back to the camera frame in one call.
         m = self.model
         assert self.bases is not None
-        pose = HandPose(True, "ready")
-        for f in FINGERS:
-            p = pts[f]
-            if p is None:
-                pose.joints[f], pose.clamped[f], pose.iterations[f] = None, False, 0
-                pose.flags[f] = "not tracked"
-                continue
-            t_h = camera_to_hand(p)
+        pose = HandPose(True, "ready", joints=dict.fromkeys(FINGERS), clamped=dict.fromkeys(FINGERS, False),
+                        iterations=dict.fromkeys(FINGERS, 0), flags=dict.fromkeys(FINGERS, "not tracked"))
+        seen = [f for f in FINGERS if pts[f] is not None]
+        if not seen:
+            return pose
+        tips_h = camera_to_hand(np.array([pts[f] for f in seen])).tolist()
+        flat: list[float] = []  # 12 per seen finger: x, y, z of base, P1, P2, tip in H
+        for f, t_h in zip(seen, tips_h):
             if f == "thumb":
-                s = solve_thumb(t_h, self.bases[f], m.phalanx_mm[f])
-                joints, clamped, iters, flag = s.joints, s.clamped, 0, s.flag
+                joints, clamped, flag, _ = solve_thumb_floats(t_h, self.bases[f], m.phalanx_mm[f])
+                iters = 0
             else:
-                s = solve_finger(t_h, self.bases[f], m.phalanx_mm[f], m.coupling, m.dift,
-                                 m.max_iterations, method=self.method)
-                joints, clamped, iters, flag = s.joints, s.clamped, s.iterations, s.flag
-            ok = bool(np.isfinite(joints).all())
-            pose.joints[f] = hand_to_camera(joints) if ok else None
+                joints, p = solve_finger_floats(t_h, self.bases[f], m.phalanx_mm[f], m.coupling,
+                                                m.dift, m.max_iterations, method=self.method)
+                clamped, iters, flag = p.clamped, p.iterations, p.flag
             pose.clamped[f] = clamped
             pose.iterations[f] = iters
             pose.flags[f] = flag
+            flat.extend(joints)
+        joints_h = np.array(flat).reshape(len(seen), 4, 3)
+        finite = np.isfinite(joints_h).all(axis=(1, 2)).tolist()
+        joints_cam = hand_to_camera(joints_h)
+        for i, f in enumerate(seen):
+            if finite[i]:
+                pose.joints[f] = joints_cam[i]
         return pose
 
 

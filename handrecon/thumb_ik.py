@@ -10,6 +10,8 @@ z = cos(theta_lT) l (l may be negative for a joint on the far side of the y axis
 
 Solution space (thesis Fig. 3.11): the shell u <= d <= 3u around the base; a target
 outside is moved radially onto the nearer sphere and reported as clamped.
+
+:func:`solve_thumb_floats` is :func:`solve_thumb` with plain floats out, for the per-frame loop.
 """
 
 from __future__ import annotations
@@ -18,6 +20,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
+from .finger_ik import floats3
 
 
 @dataclass
@@ -33,19 +37,30 @@ class ThumbSolution:
 
 def solve_thumb(target: np.ndarray, base: np.ndarray, u: float) -> ThumbSolution:
     """Outer-most thumb pose with the tip on ``target``; all (3,) mm in H, u in mm."""
+    flat, clamped, flag, posed = solve_thumb_floats(target, base, u)
+    joints = np.array(flat).reshape(4, 3)
+    return ThumbSolution(joints, clamped, flag, joints[3].copy() if posed else None)
+
+
+def solve_thumb_floats(target, base, u: float) -> tuple[list[float], bool, str, bool]:
+    """:func:`solve_thumb` without the numpy wrapping, for the per-frame loop.
+
+    Returns (joints as 12 floats, mm in H: x, y, z of base, P1, P2, tip, NaN when the input
+    is unusable; clamped; flag; posed: False when the input was unusable).
+    """
+    nan3 = [math.nan] * 3
     try:
-        tx, ty, tz = (float(c) for c in target)
-        bx, by, bz = (float(c) for c in base)
+        tx, ty, tz = floats3(target)
+        bx, by, bz = floats3(base)
         u = float(u)
     except (TypeError, ValueError):
-        return ThumbSolution(np.full((4, 3), np.nan), False, "target, base or u is not numeric")
-    if not all(math.isfinite(v) for v in (tx, ty, tz, bx, by, bz)):
-        j = np.full((4, 3), np.nan)
-        if all(math.isfinite(v) for v in (bx, by, bz)):
-            j[0] = (bx, by, bz)
-        return ThumbSolution(j, False, "target or base is not finite (NaN/inf)")
-    if not (u > 0.0 and math.isfinite(u)):
-        return ThumbSolution(np.full((4, 3), np.nan), False, f"phalanx length must be positive, got {u}")
+        return nan3 * 4, False, "target, base or u is not numeric", False
+    isf = math.isfinite
+    if not (isf(tx) and isf(ty) and isf(tz) and isf(bx) and isf(by) and isf(bz)):
+        base3 = [bx, by, bz] if (isf(bx) and isf(by) and isf(bz)) else nan3
+        return base3 + nan3 * 3, False, "target or base is not finite (NaN/inf)", False
+    if not (u > 0.0 and isf(u)):
+        return nan3 * 4, False, f"phalanx length must be positive, got {u}", False
     x, y, z = tx - bx, ty - by, tz - bz
     d = math.sqrt(x * x + y * y + z * z)
     clamped = False
@@ -70,11 +85,10 @@ def solve_thumb(target: np.ndarray, base: np.ndarray, u: float) -> ThumbSolution
     l1, y1 = cd * half + h * sd, sd * half - h * cd
     l2, y2 = cd * (half + u) + h * sd, sd * (half + u) - h * cd
     sl, cl = math.sin(th_lt), math.cos(th_lt)
-    joints = np.array([[bx, by, bz],
-                       [bx + sl * l1, by + y1, bz + cl * l1],
-                       [bx + sl * l2, by + y2, bz + cl * l2],
-                       [bx + x, by + y, bz + z]])
-    return ThumbSolution(joints, clamped, flag, joints[3].copy())
+    return [bx, by, bz,
+            bx + sl * l1, by + y1, bz + cl * l1,
+            bx + sl * l2, by + y2, bz + cl * l2,
+            bx + x, by + y, bz + z], clamped, flag, True
 
 
 def thumb_fk(base: np.ndarray, u: float, azimuth: float, elevation: float, reach: float) -> np.ndarray:

@@ -210,3 +210,39 @@ def test_tighter_dift_costs_more_thesis_iterations():
 def test_clamp_is_identity_inside():
     for a, b in [(0.5, 2.0), (2.0, -0.5), (-1.0, 2.0), (-1.6, 0.5), (-0.5, -0.5)]:
         assert clamp_to_solution_space(a, b) == (a, b, False)
+
+
+def test_float_solver_is_solve_finger_without_numpy():
+    """The per-frame entry point gives the very joints, counts and flags of solve_finger."""
+    from handrecon.finger_ik import solve_finger_floats
+    rng = np.random.default_rng(11)
+    base = np.array([10.0, 45.0, 3.0])
+    targets = [base + rng.normal(0, 40.0, 3) * rng.choice([0.05, 1.0, 3.0]) for _ in range(300)]
+    targets += [np.array([np.nan, 1.0, 2.0]), ["a", 1, 2], base.copy()]
+    kinds = {"clamped": 0, "flagged": 0, "plain": 0}
+    for t in targets:
+        for method in ("root", "thesis"):
+            s = solve_finger(t, base, 30.0, COUPLING, 0.5, 24, method=method)
+            flat, p = solve_finger_floats(t, base, 30.0, COUPLING, 0.5, 24, method=method)
+            np.testing.assert_array_equal(np.array(flat).reshape(4, 3), s.joints)
+            assert (p.iterations, p.clamped, p.converged, p.flag) == \
+                (s.iterations, s.clamped, s.converged, s.flag)
+            kinds["flagged" if p.tip is None else "clamped" if p.clamped else "plain"] += 1
+    assert min(kinds.values()) > 0  # every kind of outcome was exercised
+
+
+def test_vector_inputs_of_any_kind_give_the_same_pose():
+    base = np.array([1.0, 2.0, 3.0])
+    want = solve_finger(np.array([1.0, 52.0, 23.0]), base, 20.0)
+    strided = np.array([1.0, 0.0, 52.0, 0.0, 23.0])[::2]
+    for t in ([1.0, 52.0, 23.0], (1, 52, 23), np.array([1, 52, 23]), strided):
+        s = solve_finger(t, list(base), 20.0)
+        np.testing.assert_array_equal(s.joints, want.joints)
+        assert s.iterations == want.iterations and s.flag == want.flag
+    t32 = np.array([1.1, 52.3, 23.7], np.float32)
+    np.testing.assert_array_equal(solve_finger(t32, base, 20.0).joints,
+                                  solve_finger(t32.astype(float), base, 20.0).joints)
+    # Unusable target: NaN joints, but a finite base is still reported; a NaN base is not.
+    nan = solve_finger([np.nan, 0.0, 0.0], base, 20.0)
+    assert np.array_equal(nan.joints[0], base) and np.isnan(nan.joints[1:]).all() and nan.target is None
+    assert np.isnan(solve_finger([0.0, 30.0, 0.0], [np.nan, 0.0, 0.0], 20.0).joints).all()

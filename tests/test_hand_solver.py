@@ -154,3 +154,52 @@ def test_start_pose_needs_a_still_hand():
             np.array([0, -1.0, 0]) if f != "thumb" else
             np.array([1, -1, -1]) * model.thumb_direction / np.linalg.norm(model.thumb_direction))
         assert np.linalg.norm(b - expect) < 1e-6, f
+
+
+@pytest.mark.parametrize("method", ["root", "thesis"])
+def test_update_is_the_per_finger_solve_with_gaps_and_bad_tips(model, method):
+    """Each finger of a frame is posed on its own: missing, broken or far tips of some fingers
+    change nothing for the others, and every finger equals solve_finger / solve_thumb on its
+    tip taken to H and back."""
+    from handrecon.finger_ik import solve_finger
+    from handrecon.hand_model import hand_to_camera
+    from handrecon.thumb_ik import solve_thumb
+    solver = HandSolver(model, method=method)
+    for _ in range(model.start_frames):
+        solver.update(synthetic_start_tips(model, PALM))
+    rng = np.random.default_rng(21)
+    seen = {"none": 0, "bad": 0, "clamped": 0}
+    for _ in range(150):
+        angles = {f: random_finger_angles(rng, model.coupling) for f in FINGERS[1:]}
+        truth = pose_hand(model, PALM, angles)
+        tips = {}
+        for f in FINGERS:
+            p, r = truth[f][3] + rng.normal(0, 1.0, 3), rng.random()
+            if r < 0.15:
+                p = None
+            elif r < 0.25:
+                p = [np.nan, 1.0, 2.0]
+            elif r < 0.4:
+                p = truth[f][0] + 4.0 * (p - truth[f][0])  # out of reach
+            elif r < 0.5:
+                p = list(p)
+            tips[f] = p
+        pose = solver.update(tips)
+        for f in FINGERS:
+            p = tips[f]
+            if p is None or not np.isfinite(p).all():
+                assert pose.joints[f] is None and pose.flags[f] == "not tracked"
+                seen["none" if p is None else "bad"] += 1
+                continue
+            t_h, u = camera_to_hand(np.asarray(p, float)), model.phalanx_mm[f]
+            if f == "thumb":
+                s = solve_thumb(t_h, solver.bases[f], u)
+                want_iters = 0
+            else:
+                s = solve_finger(t_h, solver.bases[f], u, model.coupling, model.dift,
+                                 model.max_iterations, method=method)
+                want_iters = s.iterations
+            np.testing.assert_array_equal(pose.joints[f], hand_to_camera(s.joints))
+            assert (pose.clamped[f], pose.iterations[f], pose.flags[f]) == (s.clamped, want_iters, s.flag)
+            seen["clamped"] += s.clamped
+    assert min(seen.values()) > 20

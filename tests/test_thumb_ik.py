@@ -83,3 +83,22 @@ def test_thumb_fk_is_consistent_with_solve_thumb():
     d = np.array([0.6, 0.8, 0.0])
     j = thumb_fk(base, u, *thumb_params_from_direction(d, 3 * u))
     assert np.allclose(j, base + np.outer([0, u, 2 * u, 3 * u], d))
+
+
+def test_float_solver_is_solve_thumb_without_numpy():
+    from handrecon.thumb_ik import solve_thumb_floats
+    rng = np.random.default_rng(12)
+    base = np.array([35.0, -15.0, 0.0])
+    u = 30.0
+    targets = [base + d * r for d, r in zip(_random_dirs(rng, 200), rng.uniform(0.0, 4.5 * u, 200))]
+    targets += [[np.nan, 0.0, 0.0], "ab", base.copy(), list(base + [0.0, 50.0, 0.0])]
+    clamped = 0
+    for t in targets:
+        s = solve_thumb(t, base, u)
+        flat, c, flag, posed = solve_thumb_floats(t, base, u)
+        np.testing.assert_array_equal(np.array(flat).reshape(4, 3), s.joints)
+        assert (c, flag, posed) == (s.clamped, s.flag, s.target is not None)
+        clamped += c
+    assert 0 < clamped < len(targets)
+    nan = solve_thumb([np.nan, 0.0, 0.0], base, u)
+    assert np.array_equal(nan.joints[0], base) and nan.target is None  # a finite base is kept
