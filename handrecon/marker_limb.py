@@ -20,11 +20,14 @@ dim light, 1280x720), against the ball's projected centre: per-view error median
 
 All markers of a frame pair are refined in one batch: every numpy/cv2 call serves all of
 them, so the cost is that of the data (~10 balls x 48 rays x ~30 samples), not of ~60 calls
-per ball.
+per ball. At that size numpy's per-call overhead and its loops over short axes dominate, so
+arrays keep the rays on the last axis (channels and samples outer), maps go to cv2.remap as
+one long row, and the 3 x 3 normal equations are solved by their adjugate.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 
 import cv2
@@ -43,12 +46,23 @@ ROUNDS = 3            # reweighting rounds of the circle fit
 MIN_RAYS = 8          # rays with a measurable limb needed for a centre
 
 _ANG = np.arange(N_RAYS) * (2 * np.pi / N_RAYS)
-_DX = np.cos(_ANG).astype(np.float32)[None, :, None]  # (1, K, 1)
-_DY = np.sin(_ANG).astype(np.float32)[None, :, None]
+_DX = np.cos(_ANG).astype(np.float32)[:, None]  # (K, 1)
+_DY = np.sin(_ANG).astype(np.float32)[:, None]
 _A = np.stack([np.ones(N_RAYS), np.cos(_ANG), np.sin(_ANG)], 1)  # (K, 3): te = r + a c + b s
+# The fit's moments per ray: 1, c, s, cc, cs, ss, the normal matrix's distinct entries
+# P = (a, b, c, d, e, f) of [[a, b, c], [b, d, e], [c, e, f]].
+_FT = np.stack([np.ones(N_RAYS), np.cos(_ANG), np.sin(_ANG), np.cos(_ANG) ** 2,
+                np.cos(_ANG) * np.sin(_ANG), np.sin(_ANG) ** 2])  # (6, K)
+_RIDGE6 = np.array([1e-9, 0, 0, 1e-9, 0, 1e-9])[:, None]  # 1e-9 on the diagonal
+# That matrix's adjugate, row-major, as a linear map of the products P[i] P[j] (flat 6 i + j):
+# adj = _ADJ_PP @ (P P^T). Cofactors A00, A01, A02, A11, A12, A22 = P[i] P[j] - P[k] P[l].
+_COFACTORS = ((3, 5, 4, 4), (2, 4, 1, 5), (1, 4, 2, 3), (0, 5, 2, 2), (1, 2, 0, 4), (0, 3, 1, 1))
+_ADJ_PP = np.zeros((9, 36))
+for _e, (_i, _j, _k, _l) in enumerate(_COFACTORS[c] for c in (0, 1, 2, 1, 3, 4, 2, 4, 5)):
+    _ADJ_PP[_e, 6 * _i + _j] += 1
+    _ADJ_PP[_e, 6 * _k + _l] -= 1
 _HM = int(round(HALF / STEP))
 _NW = 2 * _HM + 1                       # samples in a limb window
-_RIDGE = 1e-9 * np.eye(3)
 _STEPS = STEP * np.arange(1024, dtype=np.float32)
 # Rays run from the outside in, so the first mask sample is the mask's outer edge. The
 # steepest colour step is sought from SEARCH_OUT outside it to SEARCH_IN inside.
@@ -57,7 +71,28 @@ _SOFF = np.arange(-int(round(SEARCH_OUT / STEP)), int(round(SEARCH_IN / STEP)) +
 # search and the limb windows read.
 _Q0 = -int(_SOFF.min()) - (GAP - _HM - SHIFT)  # samples before the edge
 _Q = np.arange(-_Q0, max(int(_SOFF.max()) + 2 * GAP, int(_SOFF.max()) + GAP - _HM - SHIFT + _NW - 1) + 1)
+_NQ = len(_Q)
 _P = _SOFF + _Q0  # the step search's positions in the samples taken
+_TIE = np.arange(len(_P) - 1, -1, -1, dtype=np.float32)[:, None]  # (NS, 1) step-search tie-break
+assert len(_P) <= 8 and np.all(np.diff(_P) == 1)  # the tie-break's 3 bits; consecutive positions
+assert _Q0 <= _NW - 1  # a window's inner end is never before the ray's start
+_WIN = np.array([0, 1, _NW - 1, _NW])  # running-sum rows that give a window's ends and sum
+
+
+@functools.lru_cache(maxsize=64)
+def _sample_index(J: int) -> np.ndarray:
+    """(NQ, J) the samples taken about a mask edge at sample j of a J-sample ray, held on it."""
+    return np.minimum(np.maximum(np.arange(J) + _Q[:, None], 0), J - 1)
+
+
+@functools.lru_cache(maxsize=64)
+def _window_offsets(R: int) -> np.ndarray:
+    """(2, 4, 3, R) flat offsets in the (3 NQ + 1, R + 1) integral of R rays' colour
+    planes: rows at a window's 0, 1, NW - 1 and NW samples in each channel's plane, columns
+    either side of each ray's."""
+    o = ((_WIN[:, None] + _NQ * np.arange(3)) * (R + 1))[:, :, None] + np.arange(1, R + 1)
+    return np.stack([o, o - 1])
+
 
 Item = tuple[tuple[int, int, int, int], np.ndarray, tuple[int, int], tuple[float, float]]
 
@@ -77,23 +112,21 @@ def limb_centres(bgr: np.ndarray, items: list[Item]) -> list[tuple[float, float,
     few of them on one circle, or a circle unlike the blob.
     """
     out: list[tuple[float, float, float] | None] = [None] * len(items)
-    idx, areas = [], []
-    for i, (_, blob, _, _) in enumerate(items):
+    H, W = bgr.shape[:2]
+    mask = np.zeros((H, W), np.uint8)  # the blobs alone: a neighbour's pixels are not limb
+    idx, areas, lims = [], [], []
+    for i, ((x0, y0, x1, y1), blob, (ox, oy), (sx, sy)) in enumerate(items):
         a = cv2.countNonZero(blob)
         if a >= 20:
             idx.append(i)
             areas.append(a)
+            lims.append((x0, y0, x1 - 1, y1 - 1, sx, sy))
+            bh, bw = blob.shape
+            mask[oy:oy + bh, ox:ox + bw] |= blob
     N = len(idx)
     if N == 0:
         return out
-    H, W = bgr.shape[:2]
-    mask = np.zeros((H, W), np.uint8)  # the blobs alone: a neighbour's pixels are not limb
-    lim = np.empty((N, 6), np.float32)  # x0, y0, x1 - 1, y1 - 1, start x, start y
-    for n, i in enumerate(idx):
-        (x0, y0, x1, y1), blob, (ox, oy), (sx, sy) = items[i]
-        bh, bw = blob.shape
-        mask[oy:oy + bh, ox:ox + bw] |= blob
-        lim[n] = (x0, y0, x1 - 1, y1 - 1, sx, sy)
+    lim = np.array(lims, np.float32)  # x0, y0, x1 - 1, y1 - 1, start x, start y
     r0 = np.sqrt(np.array(areas, np.float32) / np.float32(math.pi))
     # Samples per ray, from 1.6 r0 + 3 in: to 0.55 r0, and at least the 10 px that the
     # search about the mask's edge reads (small, far markers: rays run on past the start).
@@ -101,68 +134,101 @@ def limb_centres(bgr: np.ndarray, items: list[Item]) -> list[tuple[float, float,
     J = int(Ji.max())
     if J > len(_STEPS) or J < _NW + 2 * GAP + 4:
         return out
-    T = (1.6 * r0 + 3.0)[:, None] - _STEPS[:J]  # (N, J) distances from the start, outside in
-    # Sample points, held inside each marker's box (beyond it: other windows, or nothing).
-    mx = lim[:, 4, None, None] + _DX * T[:, None]  # (N, K, J)
-    my = lim[:, 5, None, None] + _DY * T[:, None]
-    np.minimum(np.maximum(mx, lim[:, 0, None, None], out=mx), lim[:, 2, None, None], out=mx)
-    np.minimum(np.maximum(my, lim[:, 1, None, None], out=my), lim[:, 3, None, None], out=my)
+    # Arrays are laid out rays last, ray (k, n) = ray k of item n at k N + n: numpy's
+    # loops over a short last axis cost several times their data.
+    c0 = 1.6 * r0 + 3.0  # (N,) the rays' first sample, px from the start
+    T = (c0[:, None] - _STEPS[:J]).ravel()  # (N J,) distances from the start, outside in
+    lr = np.repeat(lim.reshape(N, 3, 2).transpose(1, 0, 2), J, axis=1)  # (3, N J, 2)
+    # Sample points (K, N J, (x, y)), held inside each marker's box (beyond it: other
+    # windows, or nothing).
+    m = np.empty((N_RAYS, N * J, 2), np.float32)
+    np.multiply(_DX, T, out=m[:, :, 0])
+    np.multiply(_DY, T, out=m[:, :, 1])
+    m += lr[2]  # the start
+    np.minimum(np.maximum(m, lr[0], out=m), lr[1], out=m)  # the box
     R = N * N_RAYS
-    mx, my = mx.reshape(R, J), my.reshape(R, J)
     # The mask first: its outer edge on each ray bounds where the limb is sought, so the
-    # colours are sampled only from 10 samples outside it to 6 inside (17 of ~30).
-    inside = cv2.remap(mask, mx, my, cv2.INTER_NEAREST) > 127
-    rows = np.arange(R)
-    jc = np.argmax(inside, axis=1)  # the mask's outer edge on each ray
-    ok = inside[rows, jc]
-    at = np.minimum(np.maximum(jc[:, None] + _Q, 0), J - 1) + (rows * J)[:, None]  # (R, NQ)
-    S = cv2.remap(bgr, mx.ravel()[at], my.ravel()[at], cv2.INTER_LINEAR)  # (R, NQ, 3) uint8
+    # colours are sampled only from 10 samples outside it to 6 inside (17 of ~30). Maps
+    # go to remap as one row: OpenCV's remap is ~2x slower on maps only ~20 wide.
+    inside = cv2.remap(mask, m.reshape(1, -1, 2), None, cv2.INTER_NEAREST).reshape(R, J) > 127
+    jc = np.argmax(inside, axis=1)  # (R,) the mask's outer edge on each ray
+    rowj = np.arange(0, R * J, J)  # ray r's samples are r J + j
+    ok = inside.ravel()[jc + rowj]
+    # (NQ, R) the samples taken, sample-major; (x, y) pairs moved as one complex64
+    at = np.take(_sample_index(J), jc, axis=1)
+    at += rowj
+    at = np.take(m.view(np.complex64), at)
+    # BGRA: OpenCV's remap of 4 channels is twice as fast as of 3; the 4th is not used.
+    bgra = cv2.cvtColor(bgr, cv2.COLOR_BGR2BGRA)
+    S = cv2.remap(bgra, at.view(np.float32).reshape(1, -1, 2), None, cv2.INTER_LINEAR)
+    S = cv2.transpose(S.reshape(_NQ * R, 4))[:3].reshape(3, _NQ, R)  # uint8 colour planes
     # |colour step| over +-GAP samples centred at sample jc + SOFF + GAP
     p0, p1 = int(_P[0]), int(_P[-1]) + 1  # the search positions are consecutive
-    dv = S[:, p0 + 2 * GAP:p1 + 2 * GAP].astype(np.int32) - S[:, p0:p1]  # (R, NS, 3)
-    ks = np.argmax(np.einsum("ijk,ijk->ij", dv, dv), axis=1)
-    ia = _P[ks] + (GAP - _HM - SHIFT)  # outer end of each ray's limb window, in S
+    # (3, NS, R) in float32, exact for these integers
+    dv = np.subtract(S[:, p0 + 2 * GAP:p1 + 2 * GAP], S[:, p0:p1], dtype=np.float32)
+    dv *= dv
+    # The first steepest: |step|^2 (integers, exact in float32) x 8 + a tie-break favouring
+    # the outer positions, maximised down the search axis (numpy's argmax across it is slow).
+    key = dv.sum(0)
+    key *= 8
+    key += _TIE
+    ks = key.max(0).astype(np.int32) & 7  # NS - 1 - the position of the first maximum
+    ia = (p1 - 1 + GAP - _HM - SHIFT) - ks  # outer end of each ray's limb window, in S
     ja = jc + (ia - _Q0)  # the same on the ray
-    ok &= (ja >= 0) & (ja + _NW <= np.repeat(Ji, N_RAYS))
-    B = S[rows, ia].astype(np.float32)  # the window's outer end: background
-    d = S[rows, ia + (_NW - 1)] - B  # its inner end, the marker: M - B
-    dd = np.einsum("ij,ij->i", d, d)
+    # 0 <= ja <= J_n - NW, as one unsigned comparison
+    last = np.tile(Ji - _NW, N_RAYS).astype(np.uintp)
+    ok &= ja.astype(np.intp, copy=False).view(np.uintp) <= last
+    # Window sums down the sample axis from the planes' integral image: a column's running
+    # sum is the difference of two integral columns. The window's ends come from the same
+    # running sums: its outer end is the background B, its inner end the marker M.
+    I = cv2.integral(S.reshape(3 * _NQ, R))  # (3 NQ + 1, R + 1) int32
+    g = np.take(I, ia * (R + 1) + _window_offsets(R))  # (2, 4, 3, R)
+    g = (g[0] - g[1]).astype(np.float32)  # running sums at the window's 0, 1, NW - 1, NW
+    B = g[1] - g[0]  # (3, R)
+    d = (g[3] - g[2]) - B  # M - B
+    dd = np.einsum("cr,cr->r", d, d)
     ok &= dd > MIN_CONTRAST ** 2
-    # The window's sum per channel from the samples' integral image (rows are rays: a
-    # row's running sum is the difference of two integral rows), no window gathered.
-    I = cv2.integral(S)  # (R + 1, NQ + 1, 3) int32
-    Ws = ((I[rows + 1, ia + _NW] - I[rows, ia + _NW]) - (I[rows + 1, ia] - I[rows, ia])).astype(np.float32)
     # sum of alpha over the window = (sum(p) - NW B).(M - B) / |M - B|^2; alpha's trapezoid
     # integral (0 and 1 at the ends) is how far inside the window's inner end the edge lies.
-    sa = np.einsum("ij,ij->i", Ws - _NW * B, d) / np.maximum(dd, 1e-6)
-    ja = np.minimum(np.maximum(ja + (_NW - 1), 0), J - 1)  # the window's inner end
-    te = T.ravel()[ja + (rows // N_RAYS) * J] + STEP * (sa - 0.5)
-    te = te.reshape(N, N_RAYS)  # limb distance from the start on each ray, px
-    ok = ok.reshape(N, N_RAYS)
-    n_ok = np.count_nonzero(ok, axis=1)
+    sa = np.einsum("cr,cr->r", (g[3] - g[0]) - _NW * B, d) / np.maximum(dd, 1e-6)
+    ja = np.minimum(ja + (_NW - 1), J - 1)  # the window's inner end (ja >= -Q0 > -NW)
+    te = (np.tile(c0, N_RAYS) - _STEPS[ja]) + STEP * (sa - 0.5)
+    te = te.reshape(N_RAYS, N).astype(np.float64)  # (K, N) limb distance from the start, px
+    ok = ok.reshape(N_RAYS, N)
+    n_ok = ok.sum(0)
     # Fit te = r + a cos + b sin (a circle centred (a, b) from the start, to first order: the
     # neglected term is mostly a cos 2 theta ripple, which moves r, not the centre) by least
     # squares reweighted with Tukey's biweight; rays weighted up to FULL_CONTRAST.
-    X = np.empty((N, N_RAYS, 4))
-    X[:, :, :3] = _A
-    X[:, :, 3] = te
-    Xw = X.transpose(0, 2, 1) * (np.minimum(dd.reshape(N, N_RAYS), FULL_CONTRAST ** 2) * ok)[:, None]
-    med = np.sort(np.where(ok, te, np.inf), axis=1)[np.arange(N), np.minimum(n_ok // 2, N_RAYS - 1)]
-    res = te - med[:, None]
+    E = np.empty((2, N_RAYS, N))  # per ray: its weight, and weight x te
+    E[0] = np.minimum(dd.reshape(N_RAYS, N), FULL_CONTRAST ** 2) * ok
+    np.multiply(E[0], te, out=E[1])
+    med = np.take(np.sort(np.where(ok, te, np.inf), axis=0), (n_ok // 2) * N + np.arange(N))
+    res = te - med
+    n_ok = n_ok.tolist()
     t2 = TUKEY * TUKEY
-    for _ in range(ROUNDS):
-        tk = np.square(np.maximum(t2 - np.square(res), 0.0))
-        Mm = np.matmul(Xw * tk[:, None], X)  # (N, 4, 4) weighted moments
-        # The ridge keeps a degenerate item (no weight left) from failing the whole batch;
-        # such an item has too few rays on its circle and is refused below.
-        sol = np.linalg.solve(Mm[:, :3, :3] + _RIDGE, Mm[:, :3, 3:])[:, :, 0]  # (N, 3): r, a, b
-        res = te - sol.dot(_A.T)
-    r = sol[:, 0]
-    good = np.isfinite(r) & (n_ok >= MIN_RAYS) & (r > 1.0)
-    good &= np.count_nonzero((np.abs(res) < 0.6 * TUKEY) & ok, axis=1) >= 6
-    # a circle much larger than a whole blob: not this marker's limb
-    good &= ~((r > 1.5 * r0 + 2) & (np.array(areas) > 0.8 * math.pi * r * r))
-    for n in np.flatnonzero(good).tolist():
-        rr, a, b = sol[n].tolist()
-        out[idx[n]] = (float(lim[n, 4]) + a, float(lim[n, 5]) + b, rr)
+    with np.errstate(divide="ignore", invalid="ignore"):  # a singular item: refused below
+        for _ in range(ROUNDS):
+            tk = np.square(res)  # Tukey's biweight (t2 - res^2)_+^2, in place
+            np.subtract(t2, tk, out=tk)
+            np.maximum(tk, 0.0, out=tk)
+            tk *= tk
+            Y = _FT @ (E * tk)  # (2, 6, N) weighted moments of 1 and of te
+            # The normal equations by the adjugate. The ridge keeps a degenerate item (no
+            # weight left) off a zero determinant; such an item is refused below.
+            Y[0] += _RIDGE6  # (6, N) a, b, c, d, e, f of the symmetric 3 x 3
+            adj = _ADJ_PP @ (Y[0, :, None] * Y[0]).reshape(36, N)  # (9, N) adjugate, row-major
+            # adj @ (its first column, right-hand side): (det, 0, 0) and det * (r, a, b)
+            Z = np.einsum("ijn,kjn->kin", adj.reshape(3, 3, N), Y[:, :3])
+            sol = Z[1] / Z[0, 0]  # (3, N) r, a, b
+            res = te - _A @ sol
+    # Accept per item (a few items: plain Python beats a dozen numpy calls on them).
+    n_fit = ((np.abs(res) < 0.6 * TUKEY) & ok).sum(0).tolist()  # rays on the circle
+    r_big = (1.5 * r0 + 2).tolist()
+    start = lim[:, 4:].tolist()  # float32, as the rays were cast from
+    for n, (rr, a, b) in enumerate(zip(*sol.tolist())):
+        if not (math.isfinite(rr) and rr > 1.0 and n_ok[n] >= MIN_RAYS and n_fit[n] >= 6):
+            continue
+        if rr > r_big[n] and areas[n] > 0.8 * math.pi * rr * rr:
+            continue  # a circle much larger than a whole blob: not this marker's limb
+        out[idx[n]] = (start[n][0] + a, start[n][1] + b, rr)
     return out
