@@ -331,7 +331,9 @@ class MultiMarkerTracker:
         out = []
         H, W = self._size
         for k, ((t, b), g, f) in enumerate(zip(wins, gated, found)):
-            if b is None or g is None or t.area <= 0 or (f is not None and (f.merged or f.area >= 0.7 * t.area)):
+            # (a marker already missing is searched for beyond its window anyway)
+            if (b is None or g is None or t.area <= 0 or t.state != "tracked"
+                    or (f is not None and (f.merged or f.area >= 0.7 * t.area))):
                 continue
             m = g.mask
             x0, y0, x1, y1 = b
