@@ -58,6 +58,7 @@ _MIN_LOOK_SCORE = 0.8  # agreement with the marker's kept look (see find_templat
 # A ball looks the same however the finger turns it: only light and distance change its
 # look, so a kept look stays good for seconds (the score still checks every use).
 _LOOK_FRAMES = 150
+_START_UP_FRAMES = 30  # a marker not seen yet is searched for every frame this long
 _KERNELS = {k: cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)) for k in (3, 5, 7)}
 
 
@@ -1196,15 +1197,20 @@ class StereoMarkerTracker:
         ``search_every_after`` frames while others are held is searched for on every
         other frame: it is behind something, or was never put on, and each search of
         the hand's surroundings in both views costs 0.5-1 ms. Re-acquisition after an
-        occlusion waits at most one frame more; short gaps are searched every frame."""
+        occlusion waits at most one frame more; short gaps, and a marker not yet seen in
+        the first second (the start-up), are searched every frame."""
         k = self.left.cfg.search_every_after
         if k is None or self.left.frame % 2 == 0 or not (lost_l and lost_r):
             return lost_l, lost_r
         L, R = self.left, self.right
         if not any(L.tracks[n].state == "tracked" and R.tracks[n].state == "tracked" for n in self.names):
             return lost_l, lost_r
-        skip = {n for n in lost_l if n in lost_r
-                and L.frame - max(L.tracks[n].seen_frame, R.tracks[n].seen_frame) > k}
+        skip = set()
+        for n in lost_l:
+            if n in lost_r:
+                seen = max(L.tracks[n].seen_frame, R.tracks[n].seen_frame)
+                if L.frame - (seen if seen > 0 else _START_UP_FRAMES) > k:
+                    skip.add(n)
         if not skip:
             return lost_l, lost_r
         return [n for n in lost_l if n not in skip], [n for n in lost_r if n not in skip]

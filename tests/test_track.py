@@ -521,3 +521,36 @@ def test_a_hand_starting_off_from_rest_is_followed_out_of_its_windows(jump) -> N
         assert o.state == "tracked", n
         # (measured in the cut window instead, the thumb was 0.87 px off)
         assert np.linalg.norm(np.subtract(o.uv, moved[n])) < 0.2, (n, o.uv, moved[n])
+
+
+def test_a_marker_hidden_at_start_up_is_searched_every_frame_and_taken_when_it_shows(monkeypatch) -> None:
+    """The ring marker is behind a ball from the first frame: in the first second a marker
+    not seen yet is searched for every frame (start-up should be quick), and it is taken
+    the frame it shows."""
+    import handrecon.track as track_mod
+    from handrecon.synth_scene import Occluder, hand_joints
+
+    rig = StereoRig.make(seed=2)
+    centre = np.array([rig.baseline_mm / 2, 10.0, 420.0])
+    tip = hand_joints(centre)["ring"][3]
+    mid = 0.5 * (rig.left.center + rig.right.center)
+    (clear,), _ = _pose_frames(rig, [np.zeros(3)], [])
+    (hidden,), _ = _pose_frames(rig, [np.zeros(3)], [Occluder(a=tip + 0.15 * (mid - tip), radius=16.0)])
+    model = model_from_picks(clear[0], {f: clear[2][f]["left"]["uv"] for f in FINGERS})
+    tk = StereoMarkerTracker(model, Rectifier.from_rig(rig))
+    searched = []
+    real = track_mod.find_candidates
+
+    def spy(bgr, model_, names, lut=None, cfg=None, region=None, *a, **k):
+        if "ring" in names:
+            searched.append(tk.left.frame)
+        return real(bgr, model_, names, lut, cfg, region, *a, **k)
+
+    monkeypatch.setattr(track_mod, "find_candidates", spy)
+    for k in range(11):
+        left, right, _, _ = clear if k == 10 else hidden
+        res = tk.update(left, right)
+        if k < 10:
+            assert res["ring"].state == "lost"
+    assert set(range(1, 12)) <= set(searched)  # tracker frames count from 1
+    assert res["ring"].state == "tracked"
