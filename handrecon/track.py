@@ -204,6 +204,15 @@ def _row_disparity(x: float, partner_x: float, is_left: bool) -> float:
     return x - partner_x if is_left else partner_x - x
 
 
+def _hand_velocity(V: "MultiMarkerTracker", skip: str) -> np.ndarray:
+    """(2,) px/frame: the median velocity of the markers other than ``skip`` that view
+    ``V`` tracks cleanly (zero when none): how the hand moves."""
+    vs = [t.vel for n, t in V.tracks.items() if n != skip and t.state == "tracked" and not t.merged]
+    if not vs:
+        return np.zeros(2)
+    return np.array([_median([v[0] for v in vs]), _median([v[1] for v in vs])])
+
+
 def _clip_box(x0, y0, x1, y1, W, H):
     return max(0, int(x0)), max(0, int(y0)), min(W, int(math.ceil(x1))), min(H, int(math.ceil(y1)))
 
@@ -1309,8 +1318,18 @@ class StereoMarkerTracker:
             return False
         found = []
         for V, t, tpl, bgr in ((L, a, tl, left), (R, b, tr_, right)):
-            search = int(max(4.0, 0.5 * t.radius + float(np.hypot(*t.vel)))) + 2
-            f = find_template(bgr, tpl, t.uv, search, _MIN_LOOK_SCORE)
+            # From where it was last held, moved with the rest of the hand: the merged
+            # estimate slides onto the look-alike (10+ px in two frames) and its own
+            # velocity is void while merged.
+            age = V.frame - t.seen_frame
+            if t.last_seen is not None and age <= 3:
+                hv = _hand_velocity(V, n)
+                guess = t.last_seen + age * hv
+                search = int(max(4.0, 0.5 * t.radius + math.hypot(*hv))) + 2 * age
+            else:
+                guess = t.uv
+                search = int(max(4.0, 0.5 * t.radius + float(np.hypot(*t.vel)))) + 2
+            f = find_template(bgr, tpl, guess, search, _MIN_LOOK_SCORE)
             if f is None or f[1] < _MIN_LOOK_SCORE:
                 return False
             found.append(f[0])

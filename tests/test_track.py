@@ -380,7 +380,9 @@ def test_marker_inside_a_large_object_of_its_colour_is_tracked_by_its_look() -> 
             err = max(np.linalg.norm(np.subtract(o.uv, t[s]["uv_center"])) for s, o in (("left", r.left), ("right", r.right)))
             far += err > 3.0
     assert first is not None and first <= 3
-    assert tracked >= 0.85 * visible
+    # All but its first two frames (0.90 when the look was sought about the merged
+    # estimate, which slides onto the look-alike, instead of where the marker was held).
+    assert tracked >= 0.93 * visible
     assert far <= 1
 
 
