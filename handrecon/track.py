@@ -1149,6 +1149,11 @@ class StereoMarkerTracker:
         lost_l, lost_r = self._searches_due(L.needing_search(), R.needing_search())
         if lost_l or lost_r:
             self._acquire(left, right, lost_l, lost_r)
+            for n in [m for m in lost_l if m in lost_r]:
+                # Found in one view only, never paired: look for it by its look in the
+                # other at once (inside an object of its colour there, most likely).
+                if n not in self._disp and (L.tracks[n].state == "tracked") != (R.tracks[n].state == "tracked"):
+                    self._recover_by_partner_look(n, left, right)
         self._pin_to_partner()
         ol, orr = L.observations(), R.observations()
         nan = (np.nan, np.nan)
@@ -1647,6 +1652,12 @@ class StereoMarkerTracker:
             if chosen.get(n) is not None:
                 L.commit({n: chosen[n]})
                 R.commit({n: tags[n][0]})
+        rest = [n for n in both if chosen.get(n) is None]
+        if rest and len(rest) < len(both):
+            # Markers the layout could not pair (e.g. inside an object of their colour in
+            # one view) are now sought as when the others are held, which takes a blob of
+            # one view alone: found the first frame rather than the next.
+            self._acquire(left, right, rest, rest)
 
 
 # --------------------------------------------------------------------------- benchmark

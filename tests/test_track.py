@@ -360,9 +360,9 @@ def test_marker_lost_in_one_view_is_searched_on_its_epipolar_row_only(monkeypatc
 def test_marker_inside_a_large_object_of_its_colour_is_tracked_by_its_look() -> None:
     """A cluttered, moving take in which the thumb marker sits inside a large object of
     its own colour in the right view from the first frame (no blob search can take it
-    out), then passes in front of such objects in both views. It is found by its look
-    from the left view on its epipolar row, then followed by its look in both views:
-    tracked in most frames where it is visible, and never far off when it is."""
+    out), then passes in front of such objects in both views. It is found in the left
+    view and by its look on its epipolar row in the right view the first frame, then
+    followed by its look in both views: tracked where it is visible, and never far off."""
     rig, frames = _sequence(6, "warm", 640, 40, marker_colored=6, moving=1)
     model = model_from_picks(frames[0][1], {f: frames[0][3][f]["left"]["uv"] for f in FINGERS})
     tk = StereoMarkerTracker(model, Rectifier.from_rig(rig))
@@ -379,10 +379,12 @@ def test_marker_inside_a_large_object_of_its_colour_is_tracked_by_its_look() -> 
             first = k if first is None else first
             err = max(np.linalg.norm(np.subtract(o.uv, t[s]["uv_center"])) for s, o in (("left", r.left), ("right", r.right)))
             far += err > 3.0
-    assert first is not None and first <= 3
-    # All but its first two frames (0.90 when the look was sought about the merged
-    # estimate, which slides onto the look-alike, instead of where the marker was held).
-    assert tracked >= 0.93 * visible
+    # (frame 2 when the start-up search took only pairs of blobs and the partner's look
+    # was sought from the next frame on)
+    assert first == 0
+    # (0.90 when, merged in both views, its look was sought about the merged estimate,
+    # which slides onto the look-alike, instead of where the marker was last held)
+    assert tracked >= 0.97 * visible
     assert far <= 1
 
 
