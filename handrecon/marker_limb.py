@@ -94,6 +94,18 @@ def _window_offsets(R: int) -> np.ndarray:
     return np.stack([o, o - 1])
 
 
+_MAX_MAP = 32766  # cv2.remap's limit on a map's rows and columns (SHRT_MAX)
+
+
+def _remap(src: np.ndarray, xy: np.ndarray, interp: int) -> np.ndarray:
+    """cv2.remap of ``src`` at the points xy (rows, cols, 2) float32 px: as one long row
+    where it fits (twice as fast as maps a few dozen wide), else as given (many or large
+    balls). The result keeps xy's memory order."""
+    if xy.shape[0] * xy.shape[1] <= _MAX_MAP:
+        xy = xy.reshape(1, -1, 2)
+    return cv2.remap(src, xy, None, interp)
+
+
 Item = tuple[tuple[int, int, int, int], np.ndarray, tuple[int, int], tuple[float, float]]
 
 
@@ -150,7 +162,7 @@ def limb_centres(bgr: np.ndarray, items: list[Item]) -> list[tuple[float, float,
     # The mask first: its outer edge on each ray bounds where the limb is sought, so the
     # colours are sampled only from 10 samples outside it to 6 inside (17 of ~30). Maps
     # go to remap as one row: OpenCV's remap is ~2x slower on maps only ~20 wide.
-    inside = cv2.remap(mask, m.reshape(1, -1, 2), None, cv2.INTER_NEAREST).reshape(R, J) > 127
+    inside = _remap(mask, m, cv2.INTER_NEAREST).reshape(R, J) > 127
     jc = np.argmax(inside, axis=1)  # (R,) the mask's outer edge on each ray
     rowj = np.arange(0, R * J, J)  # ray r's samples are r J + j
     ok = inside.ravel()[jc + rowj]
@@ -160,7 +172,7 @@ def limb_centres(bgr: np.ndarray, items: list[Item]) -> list[tuple[float, float,
     at = np.take(m.view(np.complex64), at)
     # BGRA: OpenCV's remap of 4 channels is twice as fast as of 3; the 4th is not used.
     bgra = cv2.cvtColor(bgr, cv2.COLOR_BGR2BGRA)
-    S = cv2.remap(bgra, at.view(np.float32).reshape(1, -1, 2), None, cv2.INTER_LINEAR)
+    S = _remap(bgra, at.view(np.float32).reshape(_NQ, R, 2), cv2.INTER_LINEAR)
     S = cv2.transpose(S.reshape(_NQ * R, 4))[:3].reshape(3, _NQ, R)  # uint8 colour planes
     # |colour step| over +-GAP samples centred at sample jc + SOFF + GAP
     p0, p1 = int(_P[0]), int(_P[-1]) + 1  # the search positions are consecutive

@@ -95,3 +95,19 @@ def test_no_centre_without_a_measurable_limb():
     tiny = np.zeros((40, 40), np.uint8)
     tiny[20:23, 20:23] = 255
     assert limb_centres(flat, [_item(flat, disc, (20.0, 20.0)), _item(flat, tiny, (21.0, 21.0))]) == [None, None]
+
+
+def test_a_large_batch_of_large_balls():
+    """Sixteen balls of radius 28 px (close to the cameras, or a large sensor) in one batch:
+    more samples than one OpenCV map row can hold; each ball gets its centre."""
+    r, n = 28.0, 16
+    ball, mask = _render((39.3, 40.6), r, [(60, 20, 20), (60, 20, 20)], size=(80, 80))
+    tile = np.zeros((80, 84 * n, 3), np.uint8)
+    items = []
+    for k in range(n):
+        tile[:, 84 * k:84 * k + 80] = ball
+        items.append(((84 * k, 0, 84 * k + 80, 80), mask, (84 * k, 0), tuple(_centroid(mask) + (84 * k, 0))))
+    got = limb_centres(tile, items)
+    for k, g in enumerate(got):
+        assert g is not None
+        assert np.hypot(g[0] - 84 * k - 39.3, g[1] - 40.6) < 0.2
