@@ -1129,6 +1129,8 @@ class StereoMarkerTracker:
         self._disp: dict[str, tuple[float, int, int]] = {}
         self.recovered = 0  # marker-views recovered from a look-alike by the partner view
         self._tpl: dict[tuple[bool, str], Template] = {}  # (is_left, name): last clean look
+        self._held: dict[str, tuple[np.ndarray, np.ndarray, int]] = {}  # last good pair: raw uv l, r, frame
+        self._alone: dict[str, int] = {}  # taken by the left view alone at this frame, not paired since
 
     def update(self, left: np.ndarray, right: np.ndarray) -> dict[str, StereoMarker]:
         L, R = self.left, self.right
@@ -1146,6 +1148,7 @@ class StereoMarkerTracker:
             L.settle(wl, fl)
             R.settle(wr, fr)
         self._recover_merged(left, right)
+        self._unconfirmed_lost(L.needing_search(), R.needing_search())
         lost_l, lost_r = self._searches_due(L.needing_search(), R.needing_search())
         if lost_l or lost_r:
             self._acquire(left, right, lost_l, lost_r)
@@ -1172,6 +1175,8 @@ class StereoMarkerTracker:
                 cont = prev is not None and (gap == 1 or (
                     gap <= _STALE_DISPARITY_FRAMES and abs(d - prev[0]) <= _disparity_tol(prev[0], gap)))
                 self._disp[n] = (d, L.frame, prev[2] + 1 if cont else 1)
+                self._held[n] = (L.tracks[n].uv.copy(), R.tracks[n].uv.copy(), L.frame)
+                self._alone.pop(n, None)
                 for V, img, is_left in ((L, left, True), (R, right, False)):
                     t = V.tracks[n]
                     old = self._tpl.get((is_left, n))
@@ -1205,6 +1210,17 @@ class StereoMarkerTracker:
             else:
                 out[n] = StereoMarker(a, b, None, None, None, okl[k], state)
         return out
+
+    def _unconfirmed_lost(self, lost_l: list[str], lost_r: list[str]) -> None:
+        """A marker the left view took alone (no partner blob in the right view) that is
+        missing again from both views before it ever paired was most likely a look-alike:
+        it is searched for from where the pair last held it, not from the look-alike."""
+        for n in [m for m in self._alone if m in lost_l and m in lost_r]:
+            held = self._held.get(n)
+            if held is not None and held[2] < self._alone[n]:
+                for V, uv in ((self.left, held[0]), (self.right, held[1])):
+                    V.tracks[n].last_seen, V.tracks[n].seen_frame = uv.copy(), held[2]
+            del self._alone[n]
 
     def _searches_due(self, lost_l: list[str], lost_r: list[str]) -> tuple[list[str], list[str]]:
         """The searches to run this frame. A marker missing from both views for more than
@@ -1631,7 +1647,9 @@ class StereoMarkerTracker:
                 elif not paired[n]:
                     # No partner blob in the right view (hidden, or merged with a look-alike
                     # there): take the left one; the right view follows on its epipolar row.
+                    # Until it pairs it is unconfirmed (see _unconfirmed_lost).
                     L.commit({n: c})
+                    self._alone[n] = L.frame
             return
 
         def consistent(tags, cands_l) -> float:

@@ -558,3 +558,68 @@ def test_a_marker_hidden_at_start_up_is_searched_every_frame_and_taken_when_it_s
             assert res["ring"].state == "lost"
     assert set(range(1, 12)) <= set(searched)  # tracker frames count from 1
     assert res["ring"].state == "tracked"
+
+
+def test_a_lookalike_taken_in_one_view_while_the_marker_hides_does_not_steer_its_search() -> None:
+    """The ring marker hides behind a ball in front of both cameras; meanwhile a disc of its
+    colour shows near the hand in the left view only, and the left view takes it (there
+    is nothing in the right view to pair it with). When the disc goes, the marker is
+    searched for from where the pair last held it, and is tracked within a frame of
+    showing again (from the disc's place it took three)."""
+    from handrecon.synth_scene import Occluder, hand_joints
+
+    rig = StereoRig.make(seed=2)
+    centre = np.array([rig.baseline_mm / 2, 10.0, 420.0])
+    tip = hand_joints(centre)["ring"][3]
+    mid = 0.5 * (rig.left.center + rig.right.center)
+    (clear,), _ = _pose_frames(rig, [np.zeros(3)], [])
+    (hidden,), _ = _pose_frames(rig, [np.zeros(3)], [Occluder(a=tip + 0.15 * (mid - tip), radius=16.0)])
+    model = model_from_picks(clear[0], {f: clear[2][f]["left"]["uv"] for f in FINGERS})
+    tk = StereoMarkerTracker(model, Rectifier.from_rig(rig))
+    ring = clear[2]["ring"]["left"]["uv"]
+    colour = clear[0][int(ring[1]), int(ring[0])].tolist()
+    took_disc = False
+    states = []
+    for k in range(16):
+        left, right = (hidden[0].copy(), hidden[1]) if 3 <= k < 12 else (clear[0], clear[1])
+        if 6 <= k < 10:
+            cv2.circle(left, (int(ring[0] - 120), int(ring[1] + 40)), 9, colour, -1, cv2.LINE_AA)
+        res = tk.update(left, right)["ring"]
+        states.append(res.state)
+        uv = tk.left.tracks["ring"].uv
+        took_disc |= uv is not None and abs(uv[0] - (ring[0] - 120)) < 3
+    assert took_disc  # the situation the test is about
+    assert "tracked" not in states[3:12]
+    assert "tracked" in states[12:14] and all(s == "tracked" for s in states[14:])
+
+
+def test_a_pair_of_lookalikes_at_the_wrong_depth_does_not_steer_the_search() -> None:
+    """While the ring marker hides, discs of its colour show in both views on one epipolar
+    row but at a third of the hand's disparity (far behind it): not taken for it, and the
+    marker is tracked within a frame of showing again."""
+    from handrecon.synth_scene import Occluder, hand_joints
+
+    rig = StereoRig.make(seed=2)
+    rect = Rectifier.from_rig(rig)
+    centre = np.array([rig.baseline_mm / 2, 10.0, 420.0])
+    tip = hand_joints(centre)["ring"][3]
+    mid = 0.5 * (rig.left.center + rig.right.center)
+    (clear,), _ = _pose_frames(rig, [np.zeros(3)], [])
+    (hidden,), _ = _pose_frames(rig, [np.zeros(3)], [Occluder(a=tip + 0.15 * (mid - tip), radius=16.0)])
+    model = model_from_picks(clear[0], {f: clear[2][f]["left"]["uv"] for f in FINGERS})
+    tk = StereoMarkerTracker(model, rect)
+    ring_l, ring_r = clear[2]["ring"]["left"]["uv"], clear[2]["ring"]["right"]["uv"]
+    colour = clear[0][int(ring_l[1]), int(ring_l[0])].tolist()
+    d_hand = rect.left(np.array([ring_l]))[0, 0] - rect.right(np.array([ring_r]))[0, 0]
+    fake_l = np.array([ring_l[0] - 120, ring_l[1] + 40])
+    fl = rect.left(np.array([fake_l]))[0]
+    fake_r = rect.raw_right(np.array([[fl[0] - d_hand / 3, fl[1]]]))[0]
+    states = []
+    for k in range(18):
+        left, right = (hidden[0].copy(), hidden[1].copy()) if 3 <= k < 14 else (clear[0], clear[1])
+        if 5 <= k < 11:
+            for img, p in ((left, fake_l), (right, fake_r)):
+                cv2.circle(img, (int(round(p[0])), int(round(p[1]))), 9, colour, -1, cv2.LINE_AA)
+        states.append(tk.update(left, right)["ring"].state)
+    assert "tracked" not in states[3:14]
+    assert "tracked" in states[14:16] and all(s == "tracked" for s in states[16:])
