@@ -133,6 +133,7 @@ class _Measured:
     window: tuple[int, int, int, int]
     merged: bool
     limb: _LimbJob | None = None
+    doubtful: bool = False  # no centre to trust (see refine_on_limbs): an estimate, not a fix
 
 
 @dataclass
@@ -170,6 +171,7 @@ class _Track:
     merged: bool = False  # this frame's blob ran into a look-alike of its colour
     jump: float = 1.0  # this frame's blob area / the running area before it
     area_prev: float = 0.0  # the running area before this frame's update
+    peer_area: float = 0.0  # its running area in the other view where that holds it cleanly, else 0
 
     @property
     def radius(self) -> float:
@@ -430,7 +432,10 @@ class MultiMarkerTracker:
         H_img, W_img = self._size
         at_edge = ((bx == 0 and x0 > 0) or (by == 0 and y0 > 0)
                    or (bx + bw == w and x0 + w < W_img) or (by + bh == h and y0 + h < H_img))
-        merged = t.area > 0 and (area > max(1.8 * t.area, t.area + 25) or (at_edge and area > 1.5 * t.area))
+        # Against its size in the other view too: a marker coming out from behind a finger
+        # grows back to that size, which is no look-alike joining it.
+        ref = max(t.area, t.peer_area)
+        merged = t.area > 0 and (area > max(1.8 * ref, ref + 25) or (at_edge and area > 1.5 * ref))
         if merged:
             # The marker has run into a look-alike of its own colour (an object behind it):
             # colour cannot separate them. Mean shift with a marker-sized disc from the
@@ -547,7 +552,7 @@ class MultiMarkerTracker:
         t.area_prev = t.area
         t.jump = found.area / t.area if found is not None and t.area > 0 else 1.0
         t.merged = found is not None and found.merged
-        if found is not None and found.merged:  # merged with a look-alike: estimate, not a fix
+        if found is not None and (found.merged or found.doubtful):  # an estimate, not a fix
             t.missing += 1
             t.window = found.window
             if t.missing > self.cfg.lost_after:
@@ -704,8 +709,15 @@ def refine_on_limbs(measured: list[tuple[_Track, _Measured | None]]) -> None:
             items.append(((col, 0, col + w, h), j.blob, (j.bx - j.x0 + col, j.by - j.y0),
                           (float(f.uv[0]) - j.x0 + col, float(f.uv[1]) - j.y0)))
         for (t, f), c in zip(group, limb_centres(tile, items)):
+            # Its size when whole: the running area before this frame, or the other view's.
+            whole = max(t.area, t.peer_area)
+            if c is not None and c[2] * c[2] < 0.55 * whole / math.pi:
+                c = None  # a circle through a sliver's own edges (r < 0.75 of the ball's)
             if c is None:
                 t.limb_offset = None
+                # Without a limb, a blob under 55 % of the ball has no centre to trust
+                # (a crescent beside whatever hides the rest): predicted, not triangulated.
+                f.doubtful = f.area < 0.55 * whole
                 continue
             j = f.limb
             if t.centroid is None:
@@ -1134,6 +1146,10 @@ class StereoMarkerTracker:
 
     def update(self, left: np.ndarray, right: np.ndarray) -> dict[str, StereoMarker]:
         L, R = self.left, self.right
+        for n in self.names:
+            a, b = L.tracks[n], R.tracks[n]
+            a.peer_area = b.area if b.state == "tracked" and not b.merged else 0.0
+            b.peer_area = a.area if a.state == "tracked" and not a.merged else 0.0
         wl, wr = L.windows(left), R.windows(right)
         if wl or wr:
             gl, gr = gate_windows([(left, L.gate_items(wl)), (right, R.gate_items(wr))], L.cfg.min_extent)
@@ -1605,10 +1621,11 @@ class StereoMarkerTracker:
         def marker_sized(partner: MultiMarkerTracker, n: str, cs: list[Candidate]) -> list[Candidate]:
             # Against the marker's size in the view that holds it (both views see it at
             # about one size): a blob this much bigger is the marker run into a look-alike
-            # (CAMSHIFT's merged test); one under 30 % of it is a speck of its colour or
-            # the sliver of a mostly hidden marker, whose centre is not the marker's.
+            # (CAMSHIFT's merged test); one under half of it is a speck of its colour or
+            # the sliver of a mostly hidden marker, whose centroid is not the ball's
+            # centre (a crescent beside an occluder: 6 px off).
             a = partner.tracks[n].area
-            return [c for c in cs if a <= 0 or 0.3 * a <= c.area <= max(1.8 * a, a + 25)]
+            return [c for c in cs if a <= 0 or 0.5 * a <= c.area <= max(1.8 * a, a + 25)]
 
         # One view still has the marker: take the other view's blob on its epipolar row.
         for names, want, have, cands, want_is_left in ((only_l, L, R, cl, True), (only_r, R, L, cr, False)):

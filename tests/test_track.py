@@ -623,3 +623,33 @@ def test_a_pair_of_lookalikes_at_the_wrong_depth_does_not_steer_the_search() -> 
         states.append(tk.update(left, right)["ring"].state)
     assert "tracked" not in states[3:14]
     assert "tracked" in states[14:16] and all(s == "tracked" for s in states[16:])
+
+
+def test_a_crescent_of_a_marker_beside_an_occluder_is_predicted_not_measured() -> None:
+    """A grey ball in front of the left camera hides 70 % of the ring marker for four
+    frames, leaving a crescent whose centroid is ~6 px from the ball's centre. It is not
+    triangulated from that crescent: the left view predicts it on the right view's row
+    (within 0.5 px), and measures it again once it shows."""
+    from handrecon.synth_scene import Occluder, hand_joints
+
+    rig = StereoRig.make(seed=2)
+    centre = np.array([rig.baseline_mm / 2, 10.0, 420.0])
+    tip = hand_joints(centre)["ring"][3]
+    frames = []
+    for k in range(10):
+        occ = [Occluder(a=tip + 0.4 * (rig.left.center - tip) + np.array([4.5, 0.0, 0.0]), radius=6.0)] \
+            if 3 <= k < 7 else []
+        (f,), _ = _pose_frames(rig, [np.zeros(3)], occ)
+        frames.append(f)
+    model = model_from_picks(frames[0][0], {f: frames[0][2][f]["left"]["uv"] for f in FINGERS})
+    tk = StereoMarkerTracker(model, Rectifier.from_rig(rig))
+    for k, (left, right, truth, _) in enumerate(frames):
+        r = tk.update(left, right)["ring"]
+        err = np.hypot(*np.subtract(r.left.uv, truth["ring"]["left"]["uv_center"]))
+        if 3 <= k < 7:
+            assert truth["ring"]["left"]["visible"] < 0.35
+            assert r.state == "predicted" and r.right.state == "tracked", k
+        elif k > 0:
+            assert r.state == "tracked", k
+        if k > 0:
+            assert err < 0.5, (k, err)
