@@ -23,6 +23,17 @@ clicked colour within a small disc).
    (:func:`skin_safe_floor`; skin and a red or orange marker share hue bins), never above
    the marker's own 10th percentile; a marker too skin-like to separate is warned about.
 
+The chosen set is checked against the start-pose layout (:data:`START_POSE`, fitted to
+the other four markers by a similarity, :func:`verify_set`): a marker in front of a large
+object of its own colour merges with it, so its blob is missing, or a fragment of the
+object is taken for it (ringed by its colour, flat: a lit ball is shaded). There a ball
+is looked for where the layout puts the marker (:func:`find_ball`: the object's flat
+pixels dropped, a disc of the markers' radius in one colour, its ring mostly free of it);
+when no five round blobs make a hand, three or four that fit the layout are completed
+that way (:func:`complete_set`), and a note says so. A doubtful marker with no such ball,
+or five blobs that do not lie like a hand, stop with a TuneError naming the problem:
+an error is far better than a model tracking a poster.
+
 ``auto_markers_multi`` does this on several start-pose frames (``tune-colors --auto``
 reads frames N, N+3, ..., N+15): blobs that do not stay put are dropped (moving balls),
 and the named set most frames agree on wins, so one frame where a ball merges with a
@@ -281,6 +292,13 @@ def rank_blobs(blobs: list[Blob], max_blobs: int = 18) -> list[Blob]:
 
 def choose_set(blobs: list[Blob]) -> tuple[list[Blob] | None, float]:
     """The cheapest five blobs of distinct hue (:func:`_set_cost`), or (None, inf)."""
+    sets = choose_sets(blobs, 1)
+    return sets[0] if sets else (None, np.inf)
+
+
+def choose_sets(blobs: list[Blob], k: int = 6) -> list[tuple[list[Blob], float]]:
+    """The ``k`` cheapest sets of five blobs of distinct hue (:func:`_set_cost`), cheapest
+    first (fewer when fewer sets are possible)."""
     n = len(blobs)
     hue = np.array([b.hue for b in blobs])
     dh = np.abs(hue[:, None] - hue[None]) % HUE_RANGE
@@ -288,17 +306,17 @@ def choose_set(blobs: list[Blob]) -> tuple[list[Blob] | None, float]:
     np.fill_diagonal(clash, False)
     area = np.array([b.area for b in blobs])
     ratio_ok = np.maximum(area[:, None], area[None]) <= 4.0 * np.minimum(area[:, None], area[None])
-    best, bc = None, np.inf
+    found: list[tuple[float, tuple[int, ...]]] = []
     for combo in itertools.combinations(range(n), 5):
         idx = np.array(combo)
         sub = np.ix_(idx, idx)
         if clash[sub].any() or not ratio_ok[sub].all():
             continue
-        bl = [blobs[i] for i in combo]
-        c = _set_cost(bl)
-        if c < bc:
-            best, bc = bl, c
-    return best, bc
+        c = _set_cost([blobs[i] for i in combo])
+        if np.isfinite(c):
+            found.append((c, combo))
+    found.sort(key=lambda t: t[0])
+    return [([blobs[i] for i in combo], c) for c, combo in found[:k]]
 
 
 def _marker_pixels(hsv: np.ndarray, b: Blob) -> np.ndarray:
@@ -408,8 +426,8 @@ def auto_markers(bgr: np.ndarray, max_blobs: int = 18) -> tuple[ColorModel, list
     """Find and name the five markers on a start-pose frame (see module docstring).
 
     Returns the model (with seed_uv = each blob's centroid) and the blobs in MARKER_NAMES
-    order; the model's ``notes`` hold warnings. Raises TuneError when fewer than five
-    distinct-hue marker blobs are found.
+    order; the model's ``notes`` hold warnings. Raises TuneError when the five markers
+    cannot be found for certain (see :func:`auto_markers_multi`).
     """
     model, blobs, _ = auto_markers_multi([bgr], max_blobs=max_blobs)
     return model, blobs
@@ -443,25 +461,64 @@ def auto_markers_multi(frames: list[np.ndarray], max_blobs: int = 18) -> tuple[C
     chosen and named; the set most frames agree on wins (ties: the earlier frame), and
     the model is built from that frame. A frame where a
     passing object merges with a marker, or a background blob wins by chance, is outvoted.
+    Each frame's set must pass :func:`verify_set` (else the next cheapest, else the
+    layout rescue, :func:`_rescue`); frames showing all five as round blobs are preferred
+    to rescued ones. TuneError (naming the marker where one is to blame) when no frame
+    gives a set, or when at least half the frames doubt theirs.
     """
     cands = [candidate_blobs(f, max_blobs) for f in frames]
     sets: list[tuple[int, list[Blob], float]] = []
+    doubts: list[str] = []
+    laid: dict[int, list[str]] = {}  # frame -> markers placed by the layout rescue
     for i, bl in enumerate(cands):
         still = _still(bl, cands[:i] + cands[i + 1:])
-        if len(still) < 5:
+        if len(still) < 3:
             continue
-        best, cost = choose_set(still)
-        if best is None:
+        hsv = cv2.cvtColor(frames[i], cv2.COLOR_BGR2HSV)
+        skin = skin_mask(hsv)
+        # The cheapest set of five round blobs that survives the layout check (a cheaper
+        # one may hold a fragment of a background object of a marker's colour).
+        by_name, why = None, ""
+        for best, _ in choose_sets(still) if len(still) >= 5 else []:
+            names = name_by_geometry(np.array([b.uv for b in best]))
+            by_name, reason = verify_set(hsv, skin, dict(zip(names, best)))
+            why = why or reason
+            if by_name is not None:
+                break
+        if by_name is None:
+            # No such five: a marker in front of an object of its own colour merged with
+            # it. Find it where the other markers' layout puts it.
+            for k in (4, 3):
+                by_name, reason = _rescue(hsv, skin, still, k)
+                if by_name is not None:
+                    by_name, reason = verify_set(hsv, skin, by_name)
+                why = why or reason
+                if by_name is not None:
+                    break
+        if by_name is None:
+            if why:
+                doubts.append(why)
             continue
-        names = name_by_geometry(np.array([b.uv for b in best]))
-        by_name = dict(zip(names, best))
-        sets.append((i, [by_name[n] for n in MARKER_NAMES], cost))
-    if not sets:
+        moved = [n for n in MARKER_NAMES if all(by_name[n] is not b for b in still)]
+        if moved:
+            laid[i] = moved
+        chosen_i = [by_name[n] for n in MARKER_NAMES]
+        sets.append((i, chosen_i, _set_cost(chosen_i)))
+    if not sets or (doubts and len(doubts) * 2 >= len(frames)):
+        if doubts:
+            name = doubts[0].split(":")[0]
+            if name in MARKER_NAMES:
+                raise TuneError(f"--auto: {doubts[0]}: is the {name} in front of an object of its own "
+                                "colour? move the hand, or give all five markers with --pick")
+            raise TuneError(f"--auto: {doubts[0]}; hold the hand still in the start pose (fingers straight "
+                            "and up, thumb out), or give all five markers with --pick")
         nmax = max(len(c) for c in cands)
         if nmax < 5:
             raise TuneError(f"--auto found only {nmax} saturated round blob(s); need the five markers "
                             "in view (start pose, good light)")
         raise TuneError("--auto found no five blobs of distinct hue; are all five markers visible?")
+    if len(laid) < len(sets):  # frames that show all five as round blobs come first
+        sets = [t for t in sets if t[0] not in laid]
     votes = [sum(_agree(s, t) for _, t, _ in sets) for _, s, _ in sets]
     # Among the sets most frames agree on, the earliest frame's: nearest the frame the
     # user named as the start pose (and the first frame ``run`` will search).
@@ -471,5 +528,357 @@ def auto_markers_multi(frames: list[np.ndarray], max_blobs: int = 18) -> tuple[C
     if len(frames) > 1 and votes[k] * 2 <= len(frames):
         notes.insert(0, f"--auto: only {votes[k]} of {len(frames)} frames agree on the markers; "
                         "check the preview (is the hand still, in the start pose?)")
+    if i in laid:
+        notes.insert(0, f"--auto: {', '.join(laid[i])} found where the hand's layout puts "
+                        f"{'them' if len(laid[i]) > 1 else 'it'}, not as a round blob (in front of an "
+                        "object of the same colour?); check the preview")
     model.notes = notes
     return model, chosen, i
+
+
+# --------------------------------------------------------------------------- layout rescue
+# A marker in front of a large object of its own colour merges with it: no round blob
+# (it is missed), or a fragment of the object is taken for it. Both are caught with the
+# start-pose layout: the other markers predict where it must be, and a ball is looked
+# for there.
+
+# The start pose in the fingertip frame, units of L = |index - little|: x from the
+# fingertips' centre towards the index, y perpendicular, pointing down the fingers
+# (a right hand palm-on, as SPEC's; mirrored hands are fitted with a reflection). Both
+# synthetic generators' hands lie within 0.1 L of it (thumb (0.91, 1.45) / (1.07, 1.72)).
+START_POSE = {"thumb": (1.0, 1.6), "index": (0.455, 0.12), "middle": (0.217, -0.135),
+              "ring": (-0.125, -0.11), "little": (-0.545, 0.12)}
+SHADED_CV = 0.15  # V std / mean of a lit ball's pixels (rendered balls 0.14-0.25, a flat poster ~0.05)
+BALL_FREE = 0.5  # a ball placed by the layout must stand mostly clear of its colour's region
+CONTEXT_DOUBT = 0.2  # of a blob's surrounding ring in its own colour: maybe part of an object
+LAYOUT_RESID = 0.15  # L: the most a hypothesised 3-4 marker layout may deviate from START_POSE (rms)
+# L: the most the five chosen markers may deviate from START_POSE (rms). Both synthetic
+# generators' hands: 0.03; hands with phalanges +-15 % and the thumb turned +-20 deg off
+# the default: median 0.10, p90 0.17, max 0.22 (a gate at 0.13 refused 28 % of them);
+# five blobs that are partly background: 0.14 and more, so this gate only refuses sets
+# that are no hand at all: the per-marker checks of verify_set catch the rest.
+LAYOUT_GATE = 0.3
+MAX_RESCUE_SETS = 150
+
+
+def context_fraction(hsv: np.ndarray, b: Blob) -> float:
+    """Fraction of the ring 1.5-2.5 r around blob ``b`` in the blob's own colour (hue
+    within 8 units, saturation >= max(90, 0.7 of the blob's)). A marker on a fingertip is
+    ringed by skin and background (~0); a fragment of a larger object of that colour, or
+    a marker in front of one, is not."""
+    r, (x, y) = b.radius, b.uv
+    H, W = hsv.shape[:2]
+    x0, y0 = int(max(0, x - 2.5 * r - 1)), int(max(0, y - 2.5 * r - 1))
+    x1, y1 = int(min(W, x + 2.5 * r + 2)), int(min(H, y + 2.5 * r + 2))
+    yy, xx = np.mgrid[y0:y1, x0:x1]
+    d = np.hypot(xx - x, yy - y)
+    ring = (d >= 1.5 * r) & (d <= 2.5 * r)
+    if not ring.any():
+        return 0.0
+    win = hsv[y0:y1, x0:x1]
+    same = (_hue_dist_arr(win[:, :, 0], b.hue) <= 8) & (win[:, :, 1] >= max(90.0, 0.7 * b.sat)) & (win[:, :, 2] >= 45)
+    return float(same[ring].mean())
+
+
+def blob_shading(hsv: np.ndarray, b: Blob) -> float:
+    """V std / mean over the blob's marker pixels: a lit ball is shaded (~0.15-0.25),
+    a flat poster fragment is not (~0.05)."""
+    v = _marker_pixels(hsv, b)[:, 2].astype(float)
+    return float(v.std() / max(v.mean(), 1.0)) if len(v) else 0.0
+
+
+def _hue_dist_arr(h: np.ndarray, hue: float) -> np.ndarray:
+    d = np.abs(h.astype(float) - hue) % HUE_RANGE
+    return np.minimum(d, HUE_RANGE - d)
+
+
+def fit_layout(known: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], float]:
+    """START_POSE fitted to the known markers (>= 3; similarity, reflection allowed):
+    (predicted image px of all five names, rms residual in L units)."""
+    names = list(known)
+    A = np.array([START_POSE[n] for n in names], float)
+    B = np.array([known[n] for n in names], float)
+    ma, mb = A.mean(0), B.mean(0)
+    Ac, Bc = A - ma, B - mb
+    U, S, Vt = np.linalg.svd(Bc.T @ Ac)
+    R = U @ Vt
+    s = float(S.sum() / max((Ac ** 2).sum(), 1e-9))
+    fit = {n: s * R @ (np.asarray(START_POSE[n], float) - ma) + mb for n in MARKER_NAMES}
+    res = np.array([fit[n] for n in names]) - B
+    return fit, float(np.sqrt(np.mean(np.sum(res ** 2, axis=1)))) / max(s, 1e-9)
+
+
+def _disc(r: float, r0: float = 0.0) -> np.ndarray:
+    k = int(math.ceil(r))
+    yy, xx = np.mgrid[-k:k + 1, -k:k + 1]
+    d = np.hypot(xx, yy)
+    return ((d <= r) & (d >= r0)).astype(np.float32)
+
+
+@dataclass
+class Ball:
+    """A ball looked for at a predicted place: the blob, and its evidence (0-1 each):
+    ``fill`` of its disc in its colour, ``free`` share of its surrounding ring not in its
+    colour (1 alone, ~0.5 against an object of its colour), ``shade`` V variation
+    (a lit ball is shaded, a flat poster is not)."""
+
+    blob: Blob
+    fill: float
+    free: float
+    shade: float
+    score: float
+
+
+def find_ball(hsv: np.ndarray, skin: np.ndarray, p: np.ndarray, r: float, search: float,
+              other_hues: list[float]) -> Ball | None:
+    """The most marker-like ball of radius ~``r`` px within ``search`` px of ``p`` (x, y),
+    of a saturated hue at least 11 units from each of ``other_hues``; None if none.
+
+    Colour hypotheses: the main hue peaks of the saturated pixels near ``p``; a flat
+    object of that colour behind the ball is dropped from its mask (:func:`_drop_flat`).
+    Per pixel (:func:`_ball_maps`): the disc of 0.8 r must be filled by that colour and
+    its surrounding ring (1.3-1.8 r) >= 25 % free of it (a point inside a large object is
+    no ball); the score adds the ring's freedom, the disc's shading (soft: a flat marker
+    only loses that bonus) and nearness to ``p``. The centre: a mean shift over the
+    ball's pixels from the best score; its colour is sampled from a disc of 0.85 r.
+    """
+    H, W = hsv.shape[:2]
+    pad = int(math.ceil(search + 2.0 * r + 2))
+    x0, y0 = int(max(0, p[0] - pad)), int(max(0, p[1] - pad))
+    x1, y1 = int(min(W, p[0] + pad + 1)), int(min(H, p[1] + pad + 1))
+    if x1 - x0 < 3 or y1 - y0 < 3:
+        return None
+    win = hsv[y0:y1, x0:x1]
+    hh, ss, vv = win[:, :, 0], win[:, :, 1], win[:, :, 2]
+    yy, xx = np.mgrid[y0:y1, x0:x1]
+    dist = np.hypot(xx - p[0], yy - p[1])
+    sat = (ss >= 120) & (vv >= 45)
+    near = sat & (dist <= search + r)
+    hues = hh[near].astype(float)
+    ok = np.ones(len(hues), bool)
+    for oh in other_hues:
+        ok &= _hue_dist_arr(hues, oh) >= 11
+    hues = hues[ok]
+    area = math.pi * r * r
+    if len(hues) < 0.5 * area:
+        return None
+    hist = np.bincount((hues // 4).astype(int) % 45, minlength=45).astype(float)
+    hist = hist + np.roll(hist, 1) + np.roll(hist, -1)
+    best: Ball | None = None
+    tried: list[float] = []
+    for k in np.argsort(-hist)[:3]:
+        if hist[k] < 0.5 * area:
+            break
+        hc = 4.0 * k + 2.0
+        if any(_hue_dist(hc, t) < 8 for t in tried):
+            continue
+        tried.append(hc)
+        m = (sat & (_hue_dist_arr(hh, hc) <= 9)).astype(np.float32)
+        m = _drop_flat(m, vv, area)
+        fill, free, shade = _ball_maps(m, vv, r)
+        score = fill + free + 0.5 * shade - 0.3 * (dist / max(search, 1.0)) ** 2
+        valid = (fill >= 0.8) & (free >= 0.25) & (dist <= search)
+        if not valid.any():
+            continue
+        score = np.where(valid, score, -np.inf)
+        j = int(np.argmax(score))
+        iy, ix = divmod(j, score.shape[1])
+        if best is not None and score[iy, ix] <= best.score:
+            continue
+        # The ball's centroid: mean shift over its pixels (an object behind it dropped)
+        # from the score's peak.
+        cx, cy = float(ix + x0), float(iy + y0)
+        for _ in range(3):
+            sel = (np.hypot(xx - cx, yy - cy) <= 1.2 * r) & (m > 0)
+            if sel.sum() < 0.5 * area:
+                break
+            cx, cy = float(xx[sel].mean()), float(yy[sel].mean())
+        inside = (np.hypot(xx - cx, yy - cy) <= 0.85 * r) & (m > 0)
+        px = win[inside]
+        if len(px) < 3:
+            continue
+        ang = px[:, 0].astype(float) * (2 * math.pi / HUE_RANGE)
+        hue = (math.atan2(np.sin(ang).mean(), np.cos(ang).mean()) % (2 * math.pi)) * HUE_RANGE / (2 * math.pi)
+        bl = Blob(np.array([cx, cy]), area, hue, float(px[:, 1].mean()),
+                  (int(cx - r), int(cy - r), int(2 * r + 1), int(2 * r + 1)))
+        bl.skin = ring_fraction(skin, bl.uv, r)
+        best = Ball(bl, float(fill[iy, ix]), float(free[iy, ix]), float(shade[iy, ix]), float(score[iy, ix]))
+    return best
+
+
+def _drop_flat(m: np.ndarray, vv: np.ndarray, area: float) -> np.ndarray:
+    """Colour mask ``m`` (float 0/1) without a flat object of that colour behind the
+    ball: the pixels at the mask's main brightness (V mode +- 10) with no V gradient
+    (< 3.5 per px, smoothed). A lit ball is shaded: nearly all its pixels have a gradient or differ
+    from a poster's brightness. Left as it is when there is no such object (fewer flat
+    pixels than a ball's area)."""
+    on = m > 0
+    if on.sum() < 2 * area:
+        return m
+    vf = cv2.GaussianBlur(vv.astype(np.float32), (0, 0), 1.2)  # sensor noise and JPEG blocks
+    g = np.hypot(cv2.Sobel(vf, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(vf, cv2.CV_32F, 0, 1, ksize=3)) / 8.0
+    hist = np.convolve(np.bincount(vv[on] // 4, minlength=64).astype(float), np.ones(3), "same")
+    vmode = 4.0 * float(np.argmax(hist)) + 2.0
+    flat = on & (np.abs(vv.astype(np.float32) - vmode) <= 10) & (g < 3.5)
+    if flat.sum() < area:
+        return m
+    return (on & ~flat).astype(np.float32)
+
+
+def _ball_maps(m: np.ndarray, vv: np.ndarray, r: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per pixel of colour mask ``m`` (float 0/1) and V image ``vv``: (fill, free, shade)
+    of a ball of radius r centred there (see :class:`Ball`)."""
+    # The fill is measured on 0.8 r: r is the other markers' median, a ball's rim is
+    # blended with what lies behind it.
+    disc, ring = _disc(0.8 * r), _disc(1.8 * r, 1.3 * r)
+    v = vv.astype(np.float32) * m
+    cnt = cv2.filter2D(m, -1, disc, borderType=cv2.BORDER_CONSTANT)
+    fill = np.minimum(1.0, cnt / (0.9 * float(disc.sum())))
+    free = 1.0 - cv2.filter2D(m, -1, ring, borderType=cv2.BORDER_CONSTANT) / float(ring.sum())
+    mv = cv2.filter2D(v, -1, disc, borderType=cv2.BORDER_CONSTANT) / np.maximum(cnt, 1)
+    mv2 = cv2.filter2D(v * v, -1, disc, borderType=cv2.BORDER_CONSTANT) / np.maximum(cnt, 1)
+    cv = np.sqrt(np.maximum(mv2 - mv * mv, 0)) / np.maximum(mv, 1)
+    return fill, free, np.clip(cv / SHADED_CV, 0, 1)
+
+
+def _search_radius(fit: dict[str, np.ndarray], name: str, r: float) -> float:
+    L = float(np.linalg.norm(fit["index"] - fit["little"]))
+    # The thumb is predicted from farther away (its place varies most between hands).
+    return max(2.5 * r, (0.3 if name == "thumb" else 0.18) * L)
+
+
+def _layout_hypotheses(blobs: list[Blob]) -> list[tuple[float, dict[str, Blob]]]:
+    """(residual, named blobs) for every naming of ``blobs`` (3 or 4) as a subset of the
+    five markers whose layout fits START_POSE within LAYOUT_RESID, fingers up."""
+    out = []
+    P = [b.uv for b in blobs]
+    for names in itertools.permutations(MARKER_NAMES, len(blobs)):
+        known = dict(zip(names, P))
+        fit, res = fit_layout(known)
+        if res > LAYOUT_RESID:
+            continue
+        _, h = thumb_placement(np.array([fit[n] for n in MARKER_NAMES]), list(MARKER_NAMES))
+        if h > -0.8:  # the fingers must point up (the start pose)
+            continue
+        out.append((res, dict(zip(names, blobs))))
+    return out
+
+
+def complete_set(hsv: np.ndarray, skin: np.ndarray, named: dict[str, Blob],
+                 pool: list[Blob] = ()) -> tuple[dict[str, Blob] | None, str]:
+    """The missing markers of ``named`` (3 or 4 of the five) found as balls where the
+    start-pose layout puts them (a ball that is a blob of ``pool`` is taken as that
+    blob): (all five, "") or (None, reason)."""
+    fit, _ = fit_layout({n: b.uv for n, b in named.items()})
+    r = float(np.median([b.radius for b in named.values()]))
+    out = dict(named)
+    for n in MARKER_NAMES:
+        if n in out:
+            continue
+        ball = find_ball(hsv, skin, fit[n], r, _search_radius(fit, n, r), [b.hue for b in out.values()])
+        if ball is None:
+            return None, (f"{n}: no round blob, and no marker-like ball where the hand's layout puts it "
+                          f"(near {fit[n][0]:.0f},{fit[n][1]:.0f})")
+        if ball.free < BALL_FREE:
+            return None, (f"{n}: no round blob; the ball near {ball.blob.uv[0]:.0f},{ball.blob.uv[1]:.0f} "
+                          "merges with a larger region of its colour, too much to place it")
+        if ball.shade < 0.5 and ball.blob.skin < 0.1:
+            # Flat and touching no skin: a bit of background, not a marker on a finger.
+            return None, (f"{n}: no round blob, and the blob near {ball.blob.uv[0]:.0f},{ball.blob.uv[1]:.0f} "
+                          "where the hand's layout puts it is flat and touches no finger")
+        same = [b for b in pool if np.linalg.norm(b.uv - ball.blob.uv) <= max(3.0, 0.5 * r)
+                and _hue_dist(b.hue, ball.blob.hue) < 11 and 0.7 * r <= b.radius <= 1.4 * r]
+        out[n] = same[0] if same else ball.blob
+    return out, ""
+
+
+def _rescue(hsv: np.ndarray, skin: np.ndarray, blobs: list[Blob], k: int,
+            tries: int = 8) -> tuple[dict[str, Blob] | None, str]:
+    """Five markers from ``k`` (3 or 4) of ``blobs`` and balls found where the layout puts
+    the rest: the cheapest (:func:`_set_cost`) among the ``tries`` best-fitting namings of
+    the most marker-like k-sets; (None, why the best-fitting naming failed) if none
+    completes.
+
+    Only blobs touching skin are tried (a marker sits on a fingertip), and only the
+    ``MAX_RESCUE_SETS`` k-sets with the most skin around them are fitted (each takes 60
+    to 120 namings), so that cluttered frames stay fast."""
+    pool = [b for b in blobs if b.skin >= 0.05]
+    n = len(pool)
+    hue = np.array([b.hue for b in pool])
+    dh = np.abs(hue[:, None] - hue[None]) % HUE_RANGE
+    clash = np.minimum(dh, HUE_RANGE - dh) < 11
+    np.fill_diagonal(clash, False)
+    sets = []
+    for combo in itertools.combinations(range(n), k):
+        idx = np.array(combo)
+        if clash[np.ix_(idx, idx)].any():
+            continue
+        bl = [pool[i] for i in combo]
+        areas = np.array([b.area for b in bl])
+        med = float(np.median(areas))
+        if areas.max() > 2.0 * med or areas.min() < 0.5 * med:
+            continue
+        sets.append((float(np.mean([1.0 - min(1.0, b.skin / 0.25) for b in bl])), bl))
+    sets.sort(key=lambda t: t[0])
+    hyps = []
+    for skin_c, bl in sets[:MAX_RESCUE_SETS]:
+        for res, named in _layout_hypotheses(bl):
+            hyps.append((res / LAYOUT_RESID + 2.0 * skin_c, named))
+    hyps.sort(key=lambda t: t[0])
+    best, bc, why = None, np.inf, ""
+    for _, named in hyps[:tries]:
+        full, reason = complete_set(hsv, skin, named, blobs)
+        if full is None:
+            why = why or reason
+            continue
+        P = np.array([full[m].uv for m in MARKER_NAMES])
+        if name_by_geometry(P) != list(MARKER_NAMES):
+            continue
+        c = _set_cost([full[m] for m in MARKER_NAMES])
+        if c < bc:
+            best, bc = full, c
+    return best, ("" if best is not None else why)
+
+
+def verify_set(hsv: np.ndarray, skin: np.ndarray, by_name: dict[str, Blob]) -> tuple[dict[str, Blob] | None, str]:
+    """Check the chosen markers against the start-pose layout of the other four.
+
+    A marker is taken as it is when its blob is shaded like a lit ball and either lies
+    where the others put it (within the search radius) or is ringed by other colours
+    (:func:`context_fraction` <= CONTEXT_DOUBT), or when it is flat (a poster fragment,
+    or a flat marker) but clear-ringed and near that place. Otherwise a ball is looked
+    for there (:func:`find_ball`): one at the blob confirms it; one elsewhere, standing
+    clear of its colour (and shaded, to displace a clear-ringed blob), replaces it. A
+    doubtful blob (ringed by its own colour) with no such ball: (None, reason naming
+    the marker). Returns (set, "") otherwise.
+    """
+    _, res = fit_layout({n: b.uv for n, b in by_name.items()})
+    if res > LAYOUT_GATE:
+        return None, (f"the best five blobs do not lie like a hand in the start pose (off its layout by "
+                      f"{res:.2f} of the index-little distance)")
+    out = dict(by_name)
+    for n in MARKER_NAMES:
+        b = out[n]
+        doubtful = context_fraction(hsv, b) > CONTEXT_DOUBT
+        flat = blob_shading(hsv, b) < 0.6 * SHADED_CV
+        others = {m: out[m] for m in MARKER_NAMES if m != n}
+        fit, _ = fit_layout({m: o.uv for m, o in others.items()})
+        r = float(np.median([o.radius for o in others.values()]))
+        search = _search_radius(fit, n, r)
+        d = float(np.linalg.norm(b.uv - fit[n]))
+        if not flat and (d <= search or not doubtful):
+            continue
+        if flat and not doubtful and d <= 0.5 * search:
+            continue
+        ball = find_ball(hsv, skin, fit[n], r, search, [o.hue for o in others.values()])
+        if ball is not None and np.linalg.norm(ball.blob.uv - b.uv) <= max(3.0, 0.5 * b.radius):
+            continue  # the chosen blob is the ball there
+        if ball is not None and ball.free >= BALL_FREE and (doubtful or ball.shade >= 0.8):
+            out[n] = ball.blob
+            continue
+        if not doubtful:
+            continue  # a flat, clear-ringed blob and nothing better: as before
+        return None, (f"{n}: its blob at {b.uv[0]:.0f},{b.uv[1]:.0f} is part of a larger region of its "
+                      f"colour and no marker-like ball lies where the hand puts the {n} "
+                      f"(near {fit[n][0]:.0f},{fit[n][1]:.0f})")
+    return out, ""

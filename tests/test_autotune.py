@@ -84,11 +84,15 @@ def test_moving_ball_merged_with_a_marker_is_outvoted_by_later_frames() -> None:
         left, _, truth = render_hand_pair(rig, joints, "classic", BackgroundSpec(seed=7), SensorModel(), rng,
                                           ss=1, occluders=[ball], frame=k, jpeg_quality=85)
         frames.append(left)
-    try:  # the first frame alone has no middle candidate
-        alone_ok = max(_seed_errors(auto_markers(frames[0])[0], truth)) < 2.0
-    except TuneError:
-        alone_ok = False
-    assert not alone_ok
+    # The first frame alone has no round middle blob: refused, or the middle placed by
+    # the start-pose layout (and said so), never a wrong middle.
+    try:
+        alone, _ = auto_markers(frames[0])
+    except TuneError as exc:
+        assert "middle" in str(exc)
+    else:
+        assert max(_seed_errors(alone, truth)) < 2.0
+        assert "middle found where the hand's layout puts it" in alone.notes[0]
     model, blobs, used = auto_markers_multi(frames)
     assert used != 0
     assert max(_seed_errors(model, truth)) < 2.0
@@ -212,3 +216,119 @@ def test_skin_like_marker_is_named_in_a_warning_and_keeps_its_pixels() -> None:
     m = marker()  # a margin under 20: said so
     warn = skin_safe_floor(m, px(300, 150), px(2000, 110))
     assert len(warn) == 1 and "only" in warn[0] and "thumb" in warn[0]
+
+
+# --------------------------------------------------------------------------- same-colour objects
+# A marker in front of a large object of its own colour merges with it: no round blob, or
+# a fragment of the object taken for the marker (x_s5 / x_s6 of the evaluation). The
+# other markers' start-pose layout says where it must be; a shaded ball is looked for there.
+
+
+def _start_pose_with_poster(monkeypatch, name: str, box, cut=None, palette: str = "classic", seed: int = 0,
+                            occluders=(), clutter: dict | None = None):
+    """A start-pose frame (synth_session's hand) with a flat rectangle of marker ``name``'s
+    colour (x0, y0, x1, y1 px around the marker's centre) painted into the left view's
+    background, optionally cut by a grey vertical line ``cut`` px right of the marker."""
+    import cv2
+
+    from handrecon import synth_scene
+    from handrecon.hand_model import default_hand_model
+    from handrecon.hand_solver import pose_hand
+    from handrecon.rig import SensorModel
+    from handrecon.synth_scene import PALETTES, render_hand_pair
+    from handrecon.synth_session import SessionSpec, finger_motion
+
+    hm, spec = default_hand_model(), SessionSpec()
+    angles, thumb = finger_motion(spec, hm, 0)
+    joints = pose_hand(hm, np.asarray(spec.palm_mm), angles, thumb)
+    rig = StereoRig.make(seed=seed, width=640, height=480)
+    if box is not None:
+        u, v = rig.left.project(joints[name][3][None])[0]
+        colour = tuple(0.8 * float(c) for c in PALETTES[palette][name])
+        orig = synth_scene._Background.get.__func__
+
+        def get(cls, rig_, spec_, pal, ss):
+            left, right = orig(cls, rig_, spec_, pal, ss)
+            left = left.copy()
+            x0, y0, x1, y1 = box
+            cv2.rectangle(left, (int(u + x0), int(v + y0)), (int(u + x1), int(v + y1)), colour, -1)
+            if cut is not None:
+                cv2.line(left, (int(u + cut), int(v + y0)), (int(u + cut), int(v + y1)), (0.5, 0.5, 0.5), 2)
+            return left, right
+
+        monkeypatch.setattr(synth_scene._Background, "get", classmethod(get))
+    occ = [o(joints) for o in occluders]
+    left, _, truth = render_hand_pair(rig, joints, palette, BackgroundSpec(seed=seed, **(clutter or {})),
+                                      SensorModel(noise_sigma=2.0), np.random.default_rng(seed), ss=1,
+                                      occluders=occ, jpeg_quality=85)
+    return left, truth
+
+
+@pytest.mark.parametrize("name, box, cut, palette", [
+    ("thumb", (-30, 0, 60, 60), None, "classic"),  # the ball's lower half on the poster: no round blob
+    ("thumb", (-30, 2, 90, 50), 40, "warm"),  # and a round fragment beside it (was taken for the thumb)
+    ("little", (-40, -40, 40, 40), None, "warm"),  # the ball wholly inside the poster
+    ("middle", (-30, -5, 30, 40), 20, "classic"),
+])
+def test_marker_in_front_of_an_object_of_its_colour_is_found_by_the_layout(monkeypatch, name, box, cut,
+                                                                         palette) -> None:
+    left, truth = _start_pose_with_poster(monkeypatch, name, box, cut, palette)
+    model, blobs = auto_markers(left)
+    errs = _seed_errors(model, truth)
+    assert max(errs) < 3.5, dict(zip(FINGERS, np.round(errs, 1)))
+    assert any(name in n and "layout" in n for n in model.notes)  # the user is told to check it
+
+
+def _hide(name: str):
+    from handrecon.synth_scene import Occluder
+
+    return lambda joints: Occluder(a=joints[name][3] + np.array([0.0, 0.0, -25.0]), radius=12.0)
+
+
+def test_the_layout_gate_accepts_hands_unlike_the_synthetic_one() -> None:
+    """Real hands differ from the rendered one: phalanges 15 % longer or shorter, the thumb
+    held 20 degrees another way. The start-pose layout check must accept them all (it is
+    there to refuse five blobs that are no hand at all)."""
+    import dataclasses
+
+    from handrecon.autotune import LAYOUT_GATE, fit_layout
+    from handrecon.hand_model import default_hand_model
+    from handrecon.hand_solver import pose_hand
+
+    m0 = default_hand_model()
+    rng = np.random.default_rng(0)
+    worst = 0.0
+    for _ in range(60):
+        a, b = np.radians(rng.uniform(-20, 20, 2))
+        rz = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+        rx = np.array([[1, 0, 0], [0, np.cos(b), -np.sin(b)], [0, np.sin(b), np.cos(b)]])
+        td = rz @ rx @ np.array(m0.thumb_direction, float)
+        m = dataclasses.replace(m0, phalanx_mm={f: v * rng.uniform(0.85, 1.15) for f, v in m0.phalanx_mm.items()},
+                                thumb_direction=tuple(td / np.linalg.norm(td)))
+        joints = pose_hand(m, np.array([30.0, 45.0, 450.0]))
+        tips = {f: np.array([600 * j[3][0] / j[3][2] + 320, 600 * j[3][1] / j[3][2] + 240]) for f, j in joints.items()}
+        worst = max(worst, fit_layout(tips)[1])
+    assert worst <= LAYOUT_GATE, worst
+
+
+def test_a_hidden_thumb_is_named_in_the_error(monkeypatch) -> None:
+    left, _ = _start_pose_with_poster(monkeypatch, "thumb", None, seed=3, occluders=[_hide("thumb")],
+                                      clutter={"n_shapes": 60, "marker_colored": 20})
+    with pytest.raises(TuneError, match=r"--auto: thumb: .*--pick"):
+        auto_markers(left)
+
+
+def test_layout_fit_predicts_a_missing_marker() -> None:
+    from handrecon.autotune import fit_layout
+
+    # _HAND as rendered; the thumb predicted from the four fingertips alone, and the
+    # little from the other four, rotated 30 degrees and mirrored (a left hand).
+    P = {n: np.array(p, float) for n, p in zip(FINGERS, _HAND)}
+    fit, res = fit_layout({n: P[n] for n in FINGERS if n != "thumb"})
+    L = np.linalg.norm(P["index"] - P["little"])
+    assert res < 0.1 and np.linalg.norm(fit["thumb"] - P["thumb"]) < 0.2 * L
+    c, s = np.cos(0.52), np.sin(0.52)
+    M = np.array([[c, -s], [s, c]]) @ np.diag([-1.0, 1.0])
+    Q = {n: M @ p for n, p in P.items()}
+    fit, res = fit_layout({n: Q[n] for n in FINGERS if n != "little"})
+    assert res < 0.1 and np.linalg.norm(fit["little"] - Q["little"]) < 0.1 * L
