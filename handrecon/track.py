@@ -283,14 +283,7 @@ class MultiMarkerTracker:
         """Track the markers that have a position, inside their windows."""
         wins = self.windows(bgr)
         if wins:
-            gated = gate_windows([(bgr, self.gate_items(wins))], self.cfg.min_extent)[0]
-            found = self.measure(wins, gated)
-            cut = self.widen_cut(wins, gated, found)
-            if cut:
-                self.remeasure(wins, found, cut, gate_windows(
-                    [(bgr, self.gate_items([wins[k] for k in cut]))], self.cfg.min_extent)[0])
-            refine_on_limbs([(t, f) for (t, _), f in zip(wins, found)])
-            self.settle(wins, found)
+            track_windows([(self, bgr, wins)])
 
     def gate_items(self, wins: list) -> list[tuple[int, list, tuple[int, int, int, int] | None, int]]:
         """(bit, HSV boxes, box, opening size) per window for :func:`window_gate.gate_windows`:
@@ -687,6 +680,26 @@ class MultiMarkerTracker:
 
 _COARSE_MIN_AREA = 140 * 140  # px: smaller boxes are searched at full resolution at once
 _COARSE_MAX_BOXES = 24  # more colour patches than this: one full-resolution pass is cheaper
+
+
+def track_windows(views: list[tuple[MultiMarkerTracker, np.ndarray, list]]) -> None:
+    """One frame's step inside the search windows of one or two views: (tracker, raw
+    (H, W, 3) BGR frame, its :meth:`MultiMarkerTracker.windows`) each. The views share
+    each gate (:func:`window_gate.gate_windows`) and the limb batch: CAMSHIFT in every
+    window, the windows a marker ran out of widened and measured again, the centres put
+    on the limbs, then the tracks moved on."""
+    min_extent = views[0][0].cfg.min_extent
+    gated = gate_windows([(bgr, V.gate_items(w)) for V, bgr, w in views], min_extent)
+    found = [V.measure(w, g) for (V, _, w), g in zip(views, gated)]
+    cuts = [V.widen_cut(w, g, f) for (V, _, w), g, f in zip(views, gated, found)]
+    if any(cuts):
+        again = gate_windows([(bgr, V.gate_items([w[k] for k in c])) for (V, bgr, w), c in zip(views, cuts)],
+                             min_extent)
+        for (V, _, w), f, c, g in zip(views, found, cuts, again):
+            V.remeasure(w, f, c, g)
+    refine_on_limbs([(t, m) for (_, _, w), f in zip(views, found) for (t, _), m in zip(w, f)])
+    for (V, _, w), f in zip(views, found):
+        V.settle(w, f)
 
 
 def refine_on_limbs(measured: list[tuple[_Track, _Measured | None]]) -> None:
@@ -1152,20 +1165,11 @@ class StereoMarkerTracker:
             b.peer_area = a.area if a.state == "tracked" and not a.merged else 0.0
         wl, wr = L.windows(left), R.windows(right)
         if wl or wr:
-            gl, gr = gate_windows([(left, L.gate_items(wl)), (right, R.gate_items(wr))], L.cfg.min_extent)
-            fl, fr = L.measure(wl, gl), R.measure(wr, gr)
-            cut_l, cut_r = L.widen_cut(wl, gl, fl), R.widen_cut(wr, gr, fr)
-            if cut_l or cut_r:
-                g2l, g2r = gate_windows([(left, L.gate_items([wl[k] for k in cut_l])),
-                                         (right, R.gate_items([wr[k] for k in cut_r]))], L.cfg.min_extent)
-                L.remeasure(wl, fl, cut_l, g2l)
-                R.remeasure(wr, fr, cut_r, g2r)
-            refine_on_limbs([(t, f) for (t, _), f in zip(wl, fl)] + [(t, f) for (t, _), f in zip(wr, fr)])
-            L.settle(wl, fl)
-            R.settle(wr, fr)
+            track_windows([(L, left, wl), (R, right, wr)])
         self._recover_merged(left, right)
-        self._unconfirmed_lost(L.needing_search(), R.needing_search())
-        lost_l, lost_r = self._searches_due(L.needing_search(), R.needing_search())
+        need_l, need_r = L.needing_search(), R.needing_search()
+        self._unconfirmed_lost(need_l, need_r)
+        lost_l, lost_r = self._searches_due(need_l, need_r)
         if lost_l or lost_r:
             self._acquire(left, right, lost_l, lost_r)
             for n in [m for m in lost_l if m in lost_r]:
