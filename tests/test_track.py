@@ -472,22 +472,31 @@ def test_a_marker_hidden_in_one_view_is_predicted_where_the_other_view_sees_it(s
             assert r.state == "tracked", k
 
 
-def test_a_marker_hidden_from_both_cameras_is_searched_every_other_frame_and_refound(monkeypatch) -> None:
-    """The ring marker is behind a ball in front of both cameras for 10 frames. After the
-    first few the search for it (the dearest step of a frame) runs on every other frame
-    only, and the frame after it shows again it is tracked."""
-    import handrecon.track as track_mod
+def _ring_behind_a_ball():
+    """The start pose (rig seed 2) rendered as it is, and with a grey ball in front of both
+    cameras hiding the ring marker: (rig, clear, hidden, colour model from the clear frame),
+    the frames as :func:`_pose_frames` gives them."""
     from handrecon.synth_scene import Occluder, hand_joints
 
     rig = StereoRig.make(seed=2)
     centre = np.array([rig.baseline_mm / 2, 10.0, 420.0])
     tip = hand_joints(centre)["ring"][3]
     mid = 0.5 * (rig.left.center + rig.right.center)
-    hidden_at = range(3, 13)
     (clear,), _ = _pose_frames(rig, [np.zeros(3)], [])
     (hidden,), _ = _pose_frames(rig, [np.zeros(3)], [Occluder(a=tip + 0.15 * (mid - tip), radius=16.0)])
-    assert max(hidden[2]["ring"]["left"]["visible"], hidden[2]["ring"]["right"]["visible"]) < 0.05
     model = model_from_picks(clear[0], {f: clear[2][f]["left"]["uv"] for f in FINGERS})
+    return rig, clear, hidden, model
+
+
+def test_a_marker_hidden_from_both_cameras_is_searched_every_other_frame_and_refound(monkeypatch) -> None:
+    """The ring marker is behind a ball in front of both cameras for 10 frames. After the
+    first few the search for it (the dearest step of a frame) runs on every other frame
+    only, and the frame after it shows again it is tracked."""
+    import handrecon.track as track_mod
+
+    rig, clear, hidden, model = _ring_behind_a_ball()
+    hidden_at = range(3, 13)
+    assert max(hidden[2]["ring"]["left"]["visible"], hidden[2]["ring"]["right"]["visible"]) < 0.05
     tk = StereoMarkerTracker(model, Rectifier.from_rig(rig))
     searched = []
     real = track_mod.find_candidates
@@ -532,15 +541,8 @@ def test_a_marker_hidden_at_start_up_is_searched_every_frame_and_taken_when_it_s
     not seen yet is searched for every frame (start-up should be quick), and it is taken
     the frame it shows."""
     import handrecon.track as track_mod
-    from handrecon.synth_scene import Occluder, hand_joints
 
-    rig = StereoRig.make(seed=2)
-    centre = np.array([rig.baseline_mm / 2, 10.0, 420.0])
-    tip = hand_joints(centre)["ring"][3]
-    mid = 0.5 * (rig.left.center + rig.right.center)
-    (clear,), _ = _pose_frames(rig, [np.zeros(3)], [])
-    (hidden,), _ = _pose_frames(rig, [np.zeros(3)], [Occluder(a=tip + 0.15 * (mid - tip), radius=16.0)])
-    model = model_from_picks(clear[0], {f: clear[2][f]["left"]["uv"] for f in FINGERS})
+    rig, clear, hidden, model = _ring_behind_a_ball()
     tk = StereoMarkerTracker(model, Rectifier.from_rig(rig))
     searched = []
     real = track_mod.find_candidates
@@ -566,15 +568,7 @@ def test_a_lookalike_taken_in_one_view_while_the_marker_hides_does_not_steer_its
     is nothing in the right view to pair it with). When the disc goes, the marker is
     searched for from where the pair last held it, and is tracked within a frame of
     showing again (from the disc's place it took three)."""
-    from handrecon.synth_scene import Occluder, hand_joints
-
-    rig = StereoRig.make(seed=2)
-    centre = np.array([rig.baseline_mm / 2, 10.0, 420.0])
-    tip = hand_joints(centre)["ring"][3]
-    mid = 0.5 * (rig.left.center + rig.right.center)
-    (clear,), _ = _pose_frames(rig, [np.zeros(3)], [])
-    (hidden,), _ = _pose_frames(rig, [np.zeros(3)], [Occluder(a=tip + 0.15 * (mid - tip), radius=16.0)])
-    model = model_from_picks(clear[0], {f: clear[2][f]["left"]["uv"] for f in FINGERS})
+    rig, clear, hidden, model = _ring_behind_a_ball()
     tk = StereoMarkerTracker(model, Rectifier.from_rig(rig))
     ring = clear[2]["ring"]["left"]["uv"]
     colour = clear[0][int(ring[1]), int(ring[0])].tolist()
@@ -597,16 +591,8 @@ def test_a_pair_of_lookalikes_at_the_wrong_depth_does_not_steer_the_search() -> 
     """While the ring marker hides, discs of its colour show in both views on one epipolar
     row but at a third of the hand's disparity (far behind it): not taken for it, and the
     marker is tracked within a frame of showing again."""
-    from handrecon.synth_scene import Occluder, hand_joints
-
-    rig = StereoRig.make(seed=2)
+    rig, clear, hidden, model = _ring_behind_a_ball()
     rect = Rectifier.from_rig(rig)
-    centre = np.array([rig.baseline_mm / 2, 10.0, 420.0])
-    tip = hand_joints(centre)["ring"][3]
-    mid = 0.5 * (rig.left.center + rig.right.center)
-    (clear,), _ = _pose_frames(rig, [np.zeros(3)], [])
-    (hidden,), _ = _pose_frames(rig, [np.zeros(3)], [Occluder(a=tip + 0.15 * (mid - tip), radius=16.0)])
-    model = model_from_picks(clear[0], {f: clear[2][f]["left"]["uv"] for f in FINGERS})
     tk = StereoMarkerTracker(model, rect)
     ring_l, ring_r = clear[2]["ring"]["left"]["uv"], clear[2]["ring"]["right"]["uv"]
     colour = clear[0][int(ring_l[1]), int(ring_l[0])].tolist()
