@@ -163,9 +163,9 @@ class _Track:
     last_seen: np.ndarray | None = None  # last tracked position, kept while lost
     r_fit: float | None = None  # marker radius px from recent circle fits
     whole: tuple[int, float] | None = None  # (frame, area px) of its last clearly whole disc
-    centroid: np.ndarray | None = None  # this frame's centroid when uv is a fitted centre
+    centroid: tuple[float, float] | None = None  # this frame's centroid (x, y) px when uv is a fitted centre
     fit_misses: int = 0
-    limb_offset: np.ndarray | None = None  # (2,) px: last limb centre - its blob's centroid
+    limb_offset: tuple[float, float] | None = None  # px: last limb centre - its blob's centroid
     limb_frame: int = -1  # tracker frame of that limb centre
     seen_frame: int = -10**9  # tracker frame count when last tracked
     merged: bool = False  # this frame's blob ran into a look-alike of its colour
@@ -391,14 +391,16 @@ class MultiMarkerTracker:
         anchor too). The centre before the limb fit: last frame's limb centre moved with
         that centroid, else the circle fit of a partly hidden disc, else the centroid.
         """
-        mask, clean, hsv = g.mask, g.clean, g.hsv
+        mask = g.mask
         h, w = mask.shape
         if start is None:
             (ux, uy), (vx, vy) = t.uv.tolist(), t.vel.tolist()  # Python floats: numpy scalars cost ~10x
             px, py = ux + vx - x0, uy + vy - y0
         else:
             px, py = start[0] - x0, start[1] - y0
-        r = t.radius * 1.6 + 1
+        t_area = t.area
+        rad = max(2.0, math.sqrt(max(t_area, 1.0) / math.pi))  # t.radius, once
+        r = rad * 1.6 + 1
         wx0, wy0 = max(int(px - r), 0), max(int(py - r), 0)
         wx1, wy1 = min(int(px + r) + 2, w), min(int(py + r) + 2, h)
         if wx1 - wx0 < 1 or wy1 - wy0 < 1:
@@ -412,32 +414,33 @@ class MultiMarkerTracker:
             return None
         cx0, cy0 = max(cx - 2, 0), max(cy - 2, 0)
         cx1, cy1 = min(cx + cw + 2, w), min(cy + ch + 2, h)
-        pc = (px - cx0, py - cy0)  # the prediction in crop coordinates
-        picked = self._pick_blob(t, clean[cy0:cy1, cx0:cx1], pc)
+        picked = self._pick_blob(t, g.clean[cy0:cy1, cx0:cx1], (px - cx0, py - cy0))
         if picked is None:
             return None
         sel8, (bx, by, bw, bh, area), outline = picked
         area = float(area)
-        S = cv2.bitwise_and(hsv[cy0:cy1, cx0:cx1, 1], sel8)  # the blob's saturation, 0 off it
+        S = cv2.bitwise_and(g.hsv[cy0:cy1, cx0:cx1, 1], sel8)  # the blob's saturation, 0 off it
         ref = cv2.sumElems(S)[0] / area  # the blob's typical saturation
-        wimg = cv2.LUT(S, self._weight_lut(t.name, ref))
+        cached = self._wlut.get(t.name)
+        lut = cached[1] if cached is not None and abs(cached[0] - ref) < 4 else self._weight_lut(t.name, ref)
+        wimg = cv2.LUT(S, lut)
         bx, by = bx + cx0, by + cy0  # in window coordinates
         H_img, W_img = self._size
         at_edge = ((bx == 0 and x0 > 0) or (by == 0 and y0 > 0)
                    or (bx + bw == w and x0 + w < W_img) or (by + bh == h and y0 + h < H_img))
         # Against its size in the other view too: a marker coming out from behind a finger
         # grows back to that size, which is no look-alike joining it.
-        ref = max(t.area, t.peer_area)
-        merged = t.area > 0 and (area > max(1.8 * ref, ref + 25) or (at_edge and area > 1.5 * ref))
+        ref = t_area if t_area >= t.peer_area else t.peer_area
+        merged = t_area > 0 and (area > max(1.8 * ref, ref + 25) or (at_edge and area > 1.5 * ref))
         if merged:
             # The marker has run into a look-alike of its own colour (an object behind it):
             # colour cannot separate them. Mean shift with a marker-sized disc from the
             # prediction gives a usable estimate; it is reported as predicted, not tracked.
             wgt = wimg.astype(np.float32)
             yy, xx = np.mgrid[0:cy1 - cy0, 0:cx1 - cx0].astype(np.float32)
-            c = np.array(pc)
+            c = np.array((px - cx0, py - cy0))
             for _ in range(3):
-                disc = ((xx - c[0]) ** 2 + (yy - c[1]) ** 2) <= (1.15 * t.radius) ** 2
+                disc = ((xx - c[0]) ** 2 + (yy - c[1]) ** 2) <= (1.15 * rad) ** 2
                 ww = wgt * disc
                 if ww.sum() <= 0:
                     break
@@ -448,21 +451,23 @@ class MultiMarkerTracker:
         if m00 <= 0:
             return None
         ox, oy = x0 + cx0, y0 + cy0
-        uv = np.array((ox + mo["m10"] / m00, oy + mo["m01"] / m00))
-        t.centroid = None
-        if self.cfg.limb_centre and t.limb_offset is not None and t.limb_frame == self.frame - 1:
+        cen = (ox + mo["m10"] / m00, oy + mo["m01"] / m00)
+        limb = self.cfg.limb_centre
+        if limb and t.limb_offset is not None and t.limb_frame == self.frame - 1:
             # The limb fit needs a start near the ball's centre; last frame's centre moved
             # with the blob is one (the offset from the centroid changes slowly), and it
             # spares the outline's circle fit.
-            t.centroid = uv
-            uv = uv + t.limb_offset
+            t.centroid = cen
+            uv = np.array((cen[0] + t.limb_offset[0], cen[1] + t.limb_offset[1]))
         else:
+            t.centroid = None
+            uv = np.array(cen)
             centre = self._circle_centre(t, sel8, area, self.frame, outline)
             if centre is not None:
-                t.centroid = uv
+                t.centroid = cen
                 uv = np.array((ox + centre[0], oy + centre[1]))
         return _Measured(uv, area, (x0 + cx, y0 + cy, cw, ch), False,
-                         _LimbJob(g, sel8, ox, oy, x0, y0, self.frame) if self.cfg.limb_centre else None)
+                         _LimbJob(g, sel8, ox, oy, x0, y0, self.frame) if limb else None)
 
     def _pick_blob(self, t: _Track, sub: np.ndarray, pc: tuple[float, float]):
         """The marker's connected blob in CAMSHIFT's crop: (mask (h, w) uint8 0/255 of the
@@ -470,18 +475,19 @@ class MultiMarkerTracker:
         None) or None. Blobs under ``need`` pixels are noise; of several sizeable ones, the
         one nearest the prediction ``pc``.
 
-        Most crops hold the marker alone: its outline (wanted anyway by the circle fit) then
-        says so, for less than labelling the crop costs (4 vs 8 us in situ).
+        Most crops hold the marker alone: a bare labelling says so for less than its
+        outline or the labelling with statistics cost (1.5 vs 3.4 and 4.7 us); the circle
+        fit, needed for a minority of blobs, finds the outline itself.
         """
         need = max(self.cfg.min_pixels, self.cfg.min_area_fraction * t.area)
-        outlines, _ = cv2.findContours(sub, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-        if not outlines:
+        n, lab = cv2.connectedComponents(sub, connectivity=8)
+        if n <= 1:
             return None
-        if len(outlines) == 1:
+        if n == 2:
             area = cv2.countNonZero(sub)
             if area < need:
                 return None
-            return sub, (*cv2.boundingRect(outlines[0]), area), outlines[0]
+            return sub, (*cv2.boundingRect(sub), area), None
         n, lab, stats, cents = cv2.connectedComponentsWithStats(sub, connectivity=8)
         areas = stats[1:, cv2.CC_STAT_AREA]
         ok = np.nonzero(areas >= need)[0]
@@ -556,8 +562,10 @@ class MultiMarkerTracker:
             return
         if found is not None:
             uv, area, win = found.uv, found.area, found.window
+            # Python floats: numpy's per-call cost on 2-vectors is ~10x the arithmetic
             if t.state == "tracked":
-                t.vel = a * (uv - t.uv) + (1 - a) * t.vel
+                (x, y), (px, py), (vx, vy) = uv.tolist(), t.uv.tolist(), t.vel.tolist()
+                t.vel = np.array((a * (x - px) + (1 - a) * vx, a * (y - py) + (1 - a) * vy))
             elif t.last_seen is not None and t.missing > 0:
                 t.vel = 0.5 * (uv - t.last_seen) / (t.missing + 1)
             t.uv = uv
@@ -719,11 +727,13 @@ def refine_on_limbs(measured: list[tuple[_Track, _Measured | None]]) -> None:
             j = f.limb
             col = j.g.col  # the window's corner (x0, y0) in the image is (col, 0) in the tile
             h, w = j.g.mask.shape
+            u, v = f.uv.tolist()
             items.append(((col, 0, col + w, h), j.blob, (j.bx - j.x0 + col, j.by - j.y0),
-                          (float(f.uv[0]) - j.x0 + col, float(f.uv[1]) - j.y0)))
+                          (u - j.x0 + col, v - j.y0)))
         for (t, f), c in zip(group, limb_centres(tile, items)):
+            j = f.limb
             # Its size when whole: the running area before this frame, or the other view's.
-            whole = max(t.area, t.peer_area)
+            whole = t.area if t.area >= t.peer_area else t.peer_area
             if c is not None and c[2] * c[2] < 0.55 * whole / math.pi:
                 c = None  # a circle through a sliver's own edges (r < 0.75 of the ball's)
             if c is None:
@@ -732,11 +742,11 @@ def refine_on_limbs(measured: list[tuple[_Track, _Measured | None]]) -> None:
                 # (a crescent beside whatever hides the rest): predicted, not triangulated.
                 f.doubtful = f.area < 0.55 * whole
                 continue
-            j = f.limb
             if t.centroid is None:
-                t.centroid = f.uv
-            f.uv = np.array((c[0] - j.g.col + j.x0, c[1] + j.y0))
-            t.limb_offset, t.limb_frame = f.uv - t.centroid, j.frame
+                t.centroid = tuple(f.uv.tolist())
+            x, y = c[0] - j.g.col + j.x0, c[1] + j.y0
+            f.uv = np.array((x, y))
+            t.limb_offset, t.limb_frame = (x - t.centroid[0], y - t.centroid[1]), j.frame
 
 
 def find_candidates(bgr: np.ndarray, model: ColorModel, names: list[str], lut: np.ndarray | None = None,
@@ -1119,10 +1129,12 @@ def depth_consistent(disparity: np.ndarray, ok: np.ndarray, spread: float) -> np
     look-alike on the same image row (background clutter is far behind the hand).
     """
     good = np.ones(len(disparity), bool)
-    idx = np.nonzero(ok)[0]
+    okl = ok.tolist()
+    idx = [k for k, o in enumerate(okl) if o]
     if len(idx) < 3:
         return good
-    vals = [float(disparity[k]) for k in idx]
+    d = disparity.tolist()  # Python floats: five values do not pay for numpy's calls
+    vals = [d[k] for k in idx]
     for i, k in enumerate(idx):
         med = _median(vals[:i] + vals[i + 1:])
         if abs(vals[i] - med) > spread * abs(med):
@@ -1156,6 +1168,9 @@ class StereoMarkerTracker:
         self._tpl: dict[tuple[bool, str], Template] = {}  # (is_left, name): last clean look
         self._held: dict[str, tuple[np.ndarray, np.ndarray, int]] = {}  # last good pair: raw uv l, r, frame
         self._alone: dict[str, int] = {}  # taken by the left view alone at this frame, not paired since
+        # Each marker's blob area (left, right) px while paired, its recent peak (decaying 3 %
+        # a frame): its size when whole, even after it shrank going behind something.
+        self._sizes: dict[str, tuple[float, float]] = {}
 
     def update(self, left: np.ndarray, right: np.ndarray) -> dict[str, StereoMarker]:
         L, R = self.left, self.right
@@ -1185,10 +1200,13 @@ class StereoMarkerTracker:
         lr, rr, ok = rectify_pairs(ul, ur, self.rect, self.row_tol)
         self._centroid_fallback(ol, orr, lr, rr, ok)
         ok = ok & depth_consistent(lr[:, 0] - rr[:, 0], ok, self.max_disparity_spread)
+        # Python values once: numpy scalars and per-row calls cost ~10x in these loops.
+        has = (np.isfinite(lr).all(1) & np.isfinite(rr).all(1)).tolist()
+        lrl, rrl, okl = lr.tolist(), rr.tolist(), ok.tolist()
         for k, n in enumerate(self.names):
-            if ok[k] and ol[n].state == "tracked" and orr[n].state == "tracked":
+            if okl[k] and ol[n].state == "tracked" and orr[n].state == "tracked":
                 prev = self._disp.get(n)
-                d = float(lr[k, 0] - rr[k, 0])
+                d = lrl[k][0] - rrl[k][0]
                 # The streak survives a gap (a look-alike over the marker) when the depth
                 # after it is the one before it.
                 gap = L.frame - prev[1] if prev is not None else 0
@@ -1196,6 +1214,8 @@ class StereoMarkerTracker:
                     gap <= _STALE_DISPARITY_FRAMES and abs(d - prev[0]) <= _disparity_tol(prev[0], gap)))
                 self._disp[n] = (d, L.frame, prev[2] + 1 if cont else 1)
                 self._held[n] = (L.tracks[n].uv.copy(), R.tracks[n].uv.copy(), L.frame)
+                pk = self._sizes.get(n, (0.0, 0.0))
+                self._sizes[n] = (max(L.tracks[n].area, 0.97 * pk[0]), max(R.tracks[n].area, 0.97 * pk[1]))
                 self._alone.pop(n, None)
                 for V, img, is_left in ((L, left, True), (R, right, False)):
                     t = V.tracks[n]
@@ -1207,9 +1227,6 @@ class StereoMarkerTracker:
                         if tpl is not None:
                             self._tpl[(is_left, n)] = tpl
         out = {}
-        # Python values once: numpy scalars and per-row calls cost ~10x in this loop.
-        has = (np.isfinite(lr).all(1) & np.isfinite(rr).all(1)).tolist()
-        lrl, rrl, okl = lr.tolist(), rr.tolist(), ok.tolist()
         for k, n in enumerate(self.names):
             a, b = ol[n], orr[n]
             if a.state == "tracked" and b.state == "tracked":
@@ -1301,7 +1318,8 @@ class StereoMarkerTracker:
         for as usual).
         """
         L, R = self.left, self.right
-        for n in self.names:
+        rows = None  # every marker's rectified pixels, both views, mapped once when needed
+        for k, n in enumerate(self.names):
             last = self._disp.get(n)
             if last is None or L.frame - last[1] > _STALE_DISPARITY_FRAMES:
                 self._recover_by_partner_look(n, left, right)
@@ -1326,7 +1344,9 @@ class StereoMarkerTracker:
             if not (a.merged or b.merged or max(ja, jb) > 0.1):
                 continue  # cheap: nothing changed in either view
             dl = last[0]
-            lrow, rrow = self.rect.left(a.uv)[0], self.rect.right(b.uv)[0]
+            if rows is None or rows[2][k][0] is not a.uv or rows[2][k][1] is not b.uv:
+                rows = self._rectified_now()  # (again if this marker moved since)
+            lrow, rrow = rows[0][k], rows[1][k]
             d = float(lrow[0] - rrow[0])
             bad = (abs(float(lrow[1] - rrow[1])) > self.row_tol or abs(d - dl) > max(3.0, 0.06 * abs(dl)))
             for V, P, is_left, jv, jp, prect in ((L, R, True, ja, jb, rrow), (R, L, False, jb, ja, lrow)):
@@ -1344,6 +1364,16 @@ class StereoMarkerTracker:
                     V.take(n, uv, tv.area_prev)  # the look-alike's pixels are not the marker's
                     self.recovered += 1
                 break
+
+    def _rectified_now(self) -> tuple[np.ndarray, np.ndarray, list]:
+        """(N, 2) rectified px of every marker in the left and the right view as they stand
+        (NaN where a view has no position), and the raw positions mapped (per marker, the
+        left and right arrays): one mapping per view, not per marker."""
+        nan = (np.nan, np.nan)
+        L, R = self.left, self.right
+        now = [(L.tracks[n].uv, R.tracks[n].uv) for n in self.names]  # what was mapped
+        return (*(rect(np.array([uv[v] if uv[v] is not None else nan for uv in now], float))
+                  for v, rect in ((0, self.rect.left), (1, self.rect.right))), now)
 
     def _recover_both_by_look(self, n: str, left: np.ndarray, right: np.ndarray, last) -> bool:
         """Neither view holds the marker cleanly (it passes in front of objects of its
@@ -1543,6 +1573,25 @@ class StereoMarkerTracker:
                 out.append(float(l[0] - r[0]) * self.rect.max_disparity_sign())
         return out
 
+    def _sized_as_before(self, V: MultiMarkerTracker, n: str, cands: list[Candidate],
+                         dref: float | None) -> list[Candidate]:
+        """The blobs of ``cands`` about the size marker ``n`` had in view ``V`` while its
+        pair held (its recent peak, see ``_sizes``), scaled by how far the hand moved in
+        depth since (area goes with the disparity squared): 0.4-2x; all of them for a
+        marker never paired. A marker hidden in both views comes back whole or growing
+        from behind something; a blob nearly three times its size is a look-alike it runs
+        into, or the look-alike alone (which a disparity 30 % off the hand's does not rule
+        out)."""
+        size, last = self._sizes.get(n), self._disp.get(n)
+        if size is None or last is None:
+            return cands
+        a = size[0] if V is self.left else size[1]
+        if a <= 0:
+            return cands
+        if dref and last[0]:
+            a *= (dref / abs(last[0])) ** 2
+        return [c for c in cands if 0.4 * a <= c.area <= max(2.0 * a, a + 30)]
+
     def _view_candidates(self, bgr: np.ndarray, lost: list[str], lost_other: list[str], is_left: bool,
                          dref: float | None, margin: float) -> dict[str, list[Candidate]]:
         """Candidates in one view for the markers it lost: those the other view holds on
@@ -1646,22 +1695,31 @@ class StereoMarkerTracker:
                 want.commit({n: best})
         if not both:
             return
+        known = {n: t.uv for n, t in L.tracks.items() if t.state != "lost"}
         options = {n: [] for n in both}
         for n in both:
             for c in cl.get(n, []):
                 for rc, d in partners(n, c.uv, cr.get(n, [])):
                     options[n].append((c, (rc, d)))
-        known = {n: t.uv for n, t in L.tracks.items() if t.state != "lost"}
         if known:
             # Some markers are held: each re-found marker must join the hand (in the
             # image and in depth) rather than lock onto a look-alike in the background.
+            # Only blobs of about the marker's size when last held (see _sized_as_before);
+            # whether a left blob has a partner at all is judged on every blob, though: a
+            # look-alike whose right blob is merged is no marker hidden in the right view.
+            sized = {n: (self._sized_as_before(L, n, cl.get(n, []), dref),
+                         self._sized_as_before(R, n, cr.get(n, []), dref)) for n in both}
+            ok_opts = {n: [(c, tg) for c, tg in options[n]
+                           if any(c is x for x in sized[n][0]) and any(tg[0] is x for x in sized[n][1])]
+                       for n in both}
             paired = {n: [c for c, _ in options[n]] for n in both}
-            pick_l = choose_mono(L, {n: paired[n] or cl.get(n, []) for n in both})
+            pick_l = choose_mono(L, {n: [c for c, _ in ok_opts[n]] or ([] if paired[n] else sized[n][0])
+                                     for n in both})
             for n in both:
                 c = pick_l.get(n)
                 if c is None:
                     continue
-                tags = sorted([tag for cc, tag in options[n] if cc is c], key=lambda tg: dcost(tg[1]))
+                tags = sorted([tag for cc, tag in ok_opts[n] if cc is c], key=lambda tg: dcost(tg[1]))
                 if tags and not (dref and dcost(tags[0][1]) > 3.0 * math.log(1.35)):
                     L.commit({n: c})
                     R.commit({n: tags[0][0]})

@@ -639,3 +639,35 @@ def test_a_crescent_of_a_marker_beside_an_occluder_is_predicted_not_measured() -
             assert r.state == "tracked", k
         if k > 0:
             assert err < 0.5, (k, err)
+
+
+def test_a_lookalike_far_bigger_than_the_hidden_marker_is_not_taken_for_it() -> None:
+    """While the ring marker hides, a disc of its colour 1.7x its radius (2.9x its area)
+    shows beside the hand in both views, on one epipolar row at the hand's own depth: a
+    marker hidden in both views comes back at about its size, so this is not it, and the
+    marker is tracked within a frame of showing again."""
+    rig, clear, hidden, model = _ring_behind_a_ball()
+    rect = Rectifier.from_rig(rig)
+    tk = StereoMarkerTracker(model, rect)
+    ring_l, ring_r = clear[2]["ring"]["left"]["uv"], clear[2]["ring"]["right"]["uv"]
+    colour = clear[0][int(ring_l[1]), int(ring_l[0])].tolist()
+    d_hand = rect.left(np.array([ring_l]))[0, 0] - rect.right(np.array([ring_r]))[0, 0]
+    fake_l = np.array([ring_l[0] + 10, ring_l[1] + 45])
+    fl = rect.left(np.array([fake_l]))[0]
+    fake_r = rect.raw_right(np.array([[fl[0] - d_hand, fl[1]]]))[0]
+    for k in range(3):
+        tk.update(clear[0], clear[1])
+    r_px = math.sqrt(tk.left.tracks["ring"].area / math.pi)
+    states, taken = [], []
+    for k in range(3, 18):
+        left, right = (hidden[0].copy(), hidden[1].copy()) if k < 14 else (clear[0], clear[1])
+        if 5 <= k < 11:
+            for img, p in ((left, fake_l), (right, fake_r)):
+                cv2.circle(img, (int(round(p[0])), int(round(p[1]))), int(round(1.7 * r_px)), colour, -1,
+                           cv2.LINE_AA)
+        m = tk.update(left, right)["ring"]
+        states.append(m.state)
+        if m.state == "tracked" and k < 14:
+            taken.append(k)
+    assert not taken
+    assert "tracked" in states[11:13] and all(s == "tracked" for s in states[13:])
