@@ -22,13 +22,17 @@ All markers of a frame pair are refined in one batch: every numpy/cv2 call serve
 them, so the cost is that of the data (~10 balls x 48 rays x ~30 samples), not of ~60 calls
 per ball. At that size numpy's per-call overhead and its loops over short axes dominate, so
 arrays keep the rays on the last axis (channels and samples outer), maps go to cv2.remap as
-one long row, and the 3 x 3 normal equations are solved by their adjugate.
+one long row, and the 3 x 3 normal equations are solved by their adjugate. The sample
+points are two planes (x, y) rather than interleaved pairs (numpy's strided loops cost 2x),
+the larger work arrays are kept from call to call (fresh ones cost their page faults), and
+blobs in columns of their own are copied into the mask rather than or-ed.
 """
 
 from __future__ import annotations
 
 import functools
 import math
+import threading
 
 import cv2
 import numpy as np
@@ -97,13 +101,27 @@ def _window_offsets(R: int) -> np.ndarray:
 _MAX_MAP = 32766  # cv2.remap's limit on a map's rows and columns (SHRT_MAX)
 
 
-def _remap(src: np.ndarray, xy: np.ndarray, interp: int) -> np.ndarray:
-    """cv2.remap of ``src`` at the points xy (rows, cols, 2) float32 px: as one long row
-    where it fits (twice as fast as maps a few dozen wide), else as given (many or large
-    balls). The result keeps xy's memory order."""
-    if xy.shape[0] * xy.shape[1] <= _MAX_MAP:
-        xy = xy.reshape(1, -1, 2)
-    return cv2.remap(src, xy, None, interp)
+def _remap(src: np.ndarray, x: np.ndarray, y: np.ndarray, interp: int) -> np.ndarray:
+    """cv2.remap of ``src`` at the points (x, y), (rows, cols) float32 px each: as one
+    long row where it fits (twice as fast as maps a few dozen wide), else as given (many or
+    large balls). The result keeps the maps' memory order."""
+    if x.size <= _MAX_MAP:
+        x, y = x.reshape(1, -1), y.reshape(1, -1)
+    return cv2.remap(src, x, y, interp)
+
+
+_WORK = threading.local()  # per thread: trackers may run side by side
+
+
+def _work(key: str, shape: tuple[int, ...], dtype) -> np.ndarray:
+    """A work array no result refers to, kept from call to call (grown as needed): fresh
+    arrays of these sizes (50-250 kB) cost more in page faults than in their use."""
+    size = math.prod(shape)
+    d = _WORK.__dict__
+    a = d.get(key)
+    if a is None or a.size < size or a.dtype != dtype:
+        a = d[key] = np.empty(size, dtype)
+    return a[:size].reshape(shape)
 
 
 Item = tuple[tuple[int, int, int, int], np.ndarray, tuple[int, int], tuple[float, float]]
@@ -126,15 +144,23 @@ def limb_centres(bgr: np.ndarray, items: list[Item]) -> list[tuple[float, float,
     out: list[tuple[float, float, float] | None] = [None] * len(items)
     H, W = bgr.shape[:2]
     mask = np.zeros((H, W), np.uint8)  # the blobs alone: a neighbour's pixels are not limb
-    idx, areas, lims = [], [], []
+    idx, areas, lims, cols = [], [], [], []
     for i, ((x0, y0, x1, y1), blob, (ox, oy), (sx, sy)) in enumerate(items):
         a = cv2.countNonZero(blob)
         if a >= 20:
             idx.append(i)
             areas.append(a)
             lims.append((x0, y0, x1 - 1, y1 - 1, sx, sy))
-            bh, bw = blob.shape
-            mask[oy:oy + bh, ox:ox + bw] |= blob
+            cols.append((ox, ox + blob.shape[1], oy, blob))
+    # Blobs in columns of their own (each in its window of a tile) are copied in, which is
+    # twice as fast as or-ing them in; blobs that may overlap are or-ed.
+    cols.sort(key=lambda c: c[0])
+    alone = all(a[1] <= b[0] for a, b in zip(cols, cols[1:]))
+    for ox, ox1, oy, blob in cols:
+        if alone:
+            mask[oy:oy + blob.shape[0], ox:ox1] = blob
+        else:
+            mask[oy:oy + blob.shape[0], ox:ox1] |= blob
     N = len(idx)
     if N == 0:
         return out
@@ -150,29 +176,30 @@ def limb_centres(bgr: np.ndarray, items: list[Item]) -> list[tuple[float, float,
     # loops over a short last axis cost several times their data.
     c0 = 1.6 * r0 + 3.0  # (N,) the rays' first sample, px from the start
     T = (c0[:, None] - _STEPS[:J]).ravel()  # (N J,) distances from the start, outside in
-    lr = np.repeat(lim.reshape(N, 3, 2).transpose(1, 0, 2), J, axis=1)  # (3, N J, 2)
-    # Sample points (K, N J, (x, y)), held inside each marker's box (beyond it: other
-    # windows, or nothing).
-    m = np.empty((N_RAYS, N * J, 2), np.float32)
-    np.multiply(_DX, T, out=m[:, :, 0])
-    np.multiply(_DY, T, out=m[:, :, 1])
-    m += lr[2]  # the start
-    np.minimum(np.maximum(m, lr[0], out=m), lr[1], out=m)  # the box
+    lr = np.repeat(lim.T, J, axis=1)  # (6, N J) x0, y0, x1 - 1, y1 - 1, start x, start y
+    # Sample points, x and y (K, N J) each, held inside each marker's box (beyond it: other
+    # windows, or nothing). Separate planes: numpy is several times faster on them than on
+    # interleaved (x, y), and cv2.remap takes them as they are.
+    mx = np.multiply(_DX, T, out=_work("mx", (N_RAYS, N * J), np.float32))
+    my = np.multiply(_DY, T, out=_work("my", (N_RAYS, N * J), np.float32))
+    mx += lr[4]  # the start
+    my += lr[5]
+    np.minimum(np.maximum(mx, lr[0], out=mx), lr[2], out=mx)  # the box
+    np.minimum(np.maximum(my, lr[1], out=my), lr[3], out=my)
     R = N * N_RAYS
     # The mask first: its outer edge on each ray bounds where the limb is sought, so the
     # colours are sampled only from 10 samples outside it to 6 inside (17 of ~30). Maps
     # go to remap as one row: OpenCV's remap is ~2x slower on maps only ~20 wide.
-    inside = _remap(mask, m, cv2.INTER_NEAREST).reshape(R, J) > 127
+    inside = _remap(mask, mx, my, cv2.INTER_NEAREST).reshape(R, J) > 127
     jc = np.argmax(inside, axis=1)  # (R,) the mask's outer edge on each ray
     rowj = np.arange(0, R * J, J)  # ray r's samples are r J + j
     ok = inside.ravel()[jc + rowj]
-    # (NQ, R) the samples taken, sample-major; (x, y) pairs moved as one complex64
+    # (NQ, R) the samples taken, sample-major
     at = np.take(_sample_index(J), jc, axis=1)
     at += rowj
-    at = np.take(m.view(np.complex64), at)
     # BGRA: OpenCV's remap of 4 channels is twice as fast as of 3; the 4th is not used.
-    bgra = cv2.cvtColor(bgr, cv2.COLOR_BGR2BGRA)
-    S = _remap(bgra, at.view(np.float32).reshape(_NQ, R, 2), cv2.INTER_LINEAR)
+    bgra = cv2.cvtColor(bgr, cv2.COLOR_BGR2BGRA, dst=_work("bgra", (H, W, 4), np.uint8))
+    S = _remap(bgra, np.take(mx, at), np.take(my, at), cv2.INTER_LINEAR)
     S = cv2.transpose(S.reshape(_NQ * R, 4))[:3].reshape(3, _NQ, R)  # uint8 colour planes
     # |colour step| over +-GAP samples centred at sample jc + SOFF + GAP
     p0, p1 = int(_P[0]), int(_P[-1]) + 1  # the search positions are consecutive
@@ -188,13 +215,15 @@ def limb_centres(bgr: np.ndarray, items: list[Item]) -> list[tuple[float, float,
     ia = (p1 - 1 + GAP - _HM - SHIFT) - ks  # outer end of each ray's limb window, in S
     ja = jc + (ia - _Q0)  # the same on the ray
     # 0 <= ja <= J_n - NW, as one unsigned comparison
-    last = np.tile(Ji - _NW, N_RAYS).astype(np.uintp)
-    ok &= ja.astype(np.intp, copy=False).view(np.uintp) <= last
+    last = (Ji - _NW).astype(np.uintp)
+    ok &= (ja.astype(np.intp, copy=False).view(np.uintp).reshape(N_RAYS, N) <= last).ravel()
     # Window sums down the sample axis from the planes' integral image: a column's running
     # sum is the difference of two integral columns. The window's ends come from the same
     # running sums: its outer end is the background B, its inner end the marker M.
-    I = cv2.integral(S.reshape(3 * _NQ, R))  # (3 NQ + 1, R + 1) int32
-    g = np.take(I, ia * (R + 1) + _window_offsets(R))  # (2, 4, 3, R)
+    I = cv2.integral(S.reshape(3 * _NQ, R), sum=_work("I", (3 * _NQ + 1, R + 1), np.int32))
+    wo = _window_offsets(R)
+    at = np.add(ia * (R + 1), wo, out=_work("wo", wo.shape, wo.dtype))
+    g = np.take(I, at, out=_work("g", wo.shape, np.int32))  # (2, 4, 3, R)
     g = (g[0] - g[1]).astype(np.float32)  # running sums at the window's 0, 1, NW - 1, NW
     B = g[1] - g[0]  # (3, R)
     d = (g[3] - g[2]) - B  # M - B
@@ -204,8 +233,8 @@ def limb_centres(bgr: np.ndarray, items: list[Item]) -> list[tuple[float, float,
     # integral (0 and 1 at the ends) is how far inside the window's inner end the edge lies.
     sa = np.einsum("cr,cr->r", (g[3] - g[0]) - _NW * B, d) / np.maximum(dd, 1e-6)
     ja = np.minimum(ja + (_NW - 1), J - 1)  # the window's inner end (ja >= -Q0 > -NW)
-    te = (np.tile(c0, N_RAYS) - _STEPS[ja]) + STEP * (sa - 0.5)
-    te = te.reshape(N_RAYS, N).astype(np.float64)  # (K, N) limb distance from the start, px
+    te = (c0 - _STEPS[ja].reshape(N_RAYS, N)) + STEP * (sa.reshape(N_RAYS, N) - 0.5)
+    te = te.astype(np.float64)  # (K, N) limb distance from the start, px
     ok = ok.reshape(N_RAYS, N)
     n_ok = ok.sum(0)
     # Fit te = r + a cos + b sin (a circle centred (a, b) from the start, to first order: the
@@ -214,7 +243,9 @@ def limb_centres(bgr: np.ndarray, items: list[Item]) -> list[tuple[float, float,
     E = np.empty((2, N_RAYS, N))  # per ray: its weight, and weight x te
     E[0] = np.minimum(dd.reshape(N_RAYS, N), FULL_CONTRAST ** 2) * ok
     np.multiply(E[0], te, out=E[1])
-    med = np.take(np.sort(np.where(ok, te, np.inf), axis=0), (n_ok // 2) * N + np.arange(N))
+    med = np.where(ok, te, np.inf)
+    med.sort(axis=0)
+    med = np.take(med, (n_ok // 2) * N + np.arange(N))
     res = te - med
     n_ok = n_ok.tolist()
     t2 = TUKEY * TUKEY

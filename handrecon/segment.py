@@ -109,34 +109,55 @@ def forward_neighbour_filter(mask: np.ndarray, min_extent: int) -> np.ndarray:
         return mask.copy()
     h, w = mask.shape
     # Row-major with L zero columns after each row, a shift by (a, b) is the offset b W + a
-    # of one flat buffer: every step below runs on contiguous slices (measured 1.6x faster
-    # than 2D strided views on tracking windows) and no shift carries a pixel into the next
-    # row's start (it lands in the zero columns, which the final ``& mask`` drops).
+    # of one flat buffer: every step runs on contiguous slices (measured 1.6x faster than
+    # 2D strided views on tracking windows) and no shift carries a pixel into the next
+    # row's start (it lands in the zero columns).
     W = w + L
-    n = h * W
     buf = np.zeros((h + L + 1) * W, mask.dtype)
-    buf[:n].reshape(h, W)[:, :w] = mask
-    M: dict[tuple[int, int], np.ndarray] = {}  # M[a, b]: s + (a, b) is reachable from s
-    good = np.zeros(n, mask.dtype)
+    buf[:h * W].reshape(h, W)[:, :w] = mask
+    return forward_neighbour_flat(buf, h * W, W, L).reshape(h, W)[:, :w].copy()
+
+
+def forward_neighbour_flat(buf: np.ndarray, n: int, W: int, L: int) -> np.ndarray:
+    """The forward neighbour search (module docstring) on a padded flat buffer, L >= 1:
+    buf ((h + L + 1) W,) holds h rows of width W whose last L columns are zero (shifts by
+    (a, b) are then the offsets b W + a), n = h W. Returns the (n,) kept pixels.
+
+    Operations that cannot change a pixel are left out: every M[a, b] lies within
+    M[0, 0] = the mask, so M[0, 0] & good = good, and the M[a, b] that make up good
+    (a == L or b == L) need no "& good"; kept needs no final "& mask" (M[a, b] at s lies
+    within the mask at s + (a, b), where it is put)."""
+    M: dict[tuple[int, int], np.ndarray] = {}
+    good = None
     for a in range(L + 1):
         for b in range(L + 1):
             if a == 0 and b == 0:
-                cur = buf[:n]
+                M[0, 0] = buf[:n]
+                continue
+            if a == 0:
+                prev = M[0, b - 1]
+            elif b == 0:
+                prev = M[a - 1, 0]
             else:
-                prev = None
-                for pa, pb in ((a - 1, b), (a, b - 1), (a - 1, b - 1)):
-                    if pa >= 0 and pb >= 0:
-                        prev = M[pa, pb] if prev is None else (prev | M[pa, pb])
-                o = b * W + a
-                cur = buf[o:o + n] & prev
-            M[a, b] = cur
+                prev = M[a - 1, b] | M[a, b - 1]
+                prev |= M[a - 1, b - 1]
+            o = b * W + a
+            cur = M[a, b] = np.bitwise_and(buf[o:o + n], prev, out=prev if a and b else None)
             if a == L or b == L:
-                good |= cur
+                if good is None:
+                    good = cur.copy()
+                else:
+                    good |= cur
     kept = np.zeros_like(buf)
-    for (a, b), m in M.items():
+    kept[:n] = good
+    for (a, b), mm in M.items():
+        if a == 0 and b == 0:
+            continue
         o = b * W + a
-        kept[o:o + n] |= m & good
-    return kept[:n].reshape(h, W)[:, :w] & mask
+        if a < L and b < L:
+            mm &= good  # M[a, b] is not needed again
+        kept[o:o + n] |= mm
+    return kept[:n]
 
 
 def skin_mask(hsv: np.ndarray) -> np.ndarray:

@@ -8,7 +8,11 @@ HSV once, each is gated by its marker's HSV boxes, and the gated windows are sta
 bit planes of one small canvas (marker k of view v on bit 8 v + k) for a single forward
 neighbour search. Every step is per pixel (HSV, the gate) or per bit plane (the neighbour
 search), so each window's mask is exactly what treating it on its own gives; the spur
-opening runs once over the strip, where zero columns between the windows keep them apart.
+opening runs once per opening size over the strip (the columns of its windows), where zero
+columns between the windows keep them apart.
+
+The canvas is built as the neighbour search's padded flat buffer
+(:func:`segment.forward_neighbour_flat`), so the search runs on it without a copy.
 """
 
 from __future__ import annotations
@@ -18,7 +22,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from .segment import forward_neighbour_filter
+from .segment import forward_neighbour_flat
 
 Box = tuple[int, int, int, int]  # x0, y0, x1, y1 px, end exclusive
 
@@ -70,8 +74,12 @@ def gate_windows(views: list[tuple[np.ndarray, list[tuple[int, list, Box | None,
     for (_, v, _, (x0, y0, x1, y1), _, _), a, w, h in zip(items, offs, widths, heights):
         tile[:h, a:a + w] = views[v][0][y0:y1, x0:x1]
     hsv = cv2.cvtColor(tile, cv2.COLOR_BGR2HSV)
-    # Both views' windows on one canvas: view v's markers on byte v of a 16-bit pixel.
-    cw = max(widths)
+    # Both views' windows on one canvas: view v's markers on byte v of a 16-bit pixel, laid
+    # out as the neighbour search's flat buffer (L zero columns end each row, L + 1 zero
+    # rows follow; see segment.forward_neighbour_filter).
+    L = max(int(min_extent), 0)
+    cw = max(widths) + L
+    nc = th * cw
     planes = [np.zeros((th, cw), np.uint8) for _ in views]
     bits = np.zeros(tw, np.uint16)  # per strip column: the one bit its window keeps
     j = 0
@@ -90,22 +98,44 @@ def gate_windows(views: list[tuple[np.ndarray, list[tuple[int, list, Box | None,
             planes[v][:h, :w] |= m[:h, a - a0:a - a0 + w]
             bits[a:a + w] = 1 << (bit + 8 * v)
         j = e
-    canvas = planes[0].astype(np.uint16)
-    if len(planes) > 1:
-        canvas |= planes[1].astype(np.uint16) << 8
-    clean = forward_neighbour_filter(canvas, min_extent)
+    buf = np.zeros((th + L + 1) * cw, np.uint16)
+    if len(planes) > 1:  # interleaved bytes, little-endian: view 0 the low byte
+        dst = buf[:nc].view(np.uint8).reshape(th, cw, 2)
+        got = cv2.merge(planes, dst=dst)
+        if got.ctypes.data != dst.ctypes.data:  # (OpenCV wrote elsewhere)
+            dst[...] = got
+    else:
+        buf[:nc] = planes[0].ravel()
+    clean = (forward_neighbour_flat(buf, nc, cw, L) if L > 0 else buf[:nc]).reshape(th, cw)
     strip16 = np.zeros((th, tw), np.uint16)
     for a, w, h in zip(offs, widths, heights):
         strip16[:h, a:a + w] = clean[:h, :w]
     strip16 &= bits
     strip = cv2.compare(strip16, 0, cv2.CMP_GT)
+    # Each opening on the columns from its first window to its last only, from the _GAP
+    # zero columns before the first (or the strip's left edge) to the end of the last's:
+    # no pixel of those windows reads further (3 px at most for erosion, 3 more for
+    # dilation, 1 for the last one, all in zero columns), so they get what the opening of
+    # the whole strip gives them. (The windows keep their order: a window's column in the
+    # tile is where limb_centres' float32 start points are rounded.)
+    spans: dict[int, list[int]] = {}
+    for it, a, w in zip(items, offs, widths):
+        if it[4]:
+            sp = spans.setdefault(it[4], [max(a - _GAP, 0), 0])
+            sp[1] = a + w + _GAP
     opened = {}
-    for k in {it[4] for it in items} - {0}:
-        core = cv2.morphologyEx(strip, cv2.MORPH_OPEN, _ellipse(k))
-        opened[k] = cv2.bitwise_and(cv2.dilate(core, _ellipse(3)), strip)
+    for k, (c0, c1) in spans.items():
+        sub = strip[:, c0:c1]
+        core = cv2.morphologyEx(sub, cv2.MORPH_OPEN, _ellipse(k))
+        opened[k] = (cv2.bitwise_and(cv2.dilate(core, _ellipse(3)), sub), c0)
     for (_, v, _, _, ks, i), a, w, h in zip(items, offs, widths, heights):
         m = strip[:h, a:a + w]
-        out[v][i] = GatedWindow(m, opened[ks][:h, a:a + w] if ks else m, hsv[:h, a:a + w], tile, a)
+        if ks:
+            o, c0 = opened[ks]
+            c = o[:h, a - c0:a - c0 + w]
+        else:
+            c = m
+        out[v][i] = GatedWindow(m, c, hsv[:h, a:a + w], tile, a)
     return out
 
 
