@@ -51,6 +51,7 @@ from .stereo_match import Rectifier, rectify_pairs
 from .window_gate import GatedWindow, gate_windows
 
 STATES = ("tracked", "predicted", "lost")
+_OWN_PATH_FRAMES = 2  # missed frames a marker is predicted on its own path before the hand's
 _WHOLE_FOR = 30  # frames a whole disc that keeps its size is taken as whole without a fit
 # A pair's disparity stays a usable guess of where a marker is hiding for this many frames.
 _STALE_DISPARITY_FRAMES = 30
@@ -370,9 +371,23 @@ class MultiMarkerTracker:
                 found[k] = f
 
     def settle(self, wins: list, found: list[_Measured | None]) -> None:
-        """Advance each window's track with its result from :meth:`measure`."""
+        """Advance each window's track with its result from :meth:`measure`; the markers
+        found nothing for move on with the hand, as the markers found this frame move
+        (see :meth:`_advance`)."""
+        missed = []
         for (t, b), f in zip(wins, found):
-            self._advance(t, f, b)
+            if f is None:
+                missed.append((t, b))
+            else:
+                self._advance(t, f, b)
+        if missed:
+            skip = {t.name for t, _ in missed}
+            vs = [t.vel for t in self.tracks.values()
+                  if t.name not in skip and t.state == "tracked" and not t.merged]
+            hand = (np.array([_median([v[0] for v in vs]), _median([v[1] for v in vs])])
+                    if len(vs) >= 2 else None)
+            for t, b in missed:
+                self._advance(t, None, b, hand if t.missing >= _OWN_PATH_FRAMES else None)
 
     def _camshift(self, t: _Track, g: GatedWindow, x0: int, y0: int,
                   start: tuple[float, float] | None = None):
@@ -546,7 +561,7 @@ class MultiMarkerTracker:
         self._wlut[name] = (ref, lut)
         return lut
 
-    def _advance(self, t: _Track, found: _Measured | None, box) -> None:
+    def _advance(self, t: _Track, found: _Measured | None, box, hand: np.ndarray | None = None) -> None:
         a = self.cfg.velocity_alpha
         t.area_prev = t.area
         t.jump = found.area / t.area if found is not None and t.area > 0 else 1.0
@@ -582,8 +597,12 @@ class MultiMarkerTracker:
             t.window = (0, 0, 0, 0)
         else:
             t.state = "predicted"
-            t.uv = t.uv + t.vel
-            t.vel = 0.95 * t.vel  # mild damping: a long gap must not fling it away
+            # On its own path at first; beyond that, with the hand (``hand``: the median
+            # velocity of the markers found this frame): a hand that turns while the marker
+            # hides takes it along, its own path would fling it off 100+ px in ten frames.
+            step = t.vel if hand is None else hand
+            t.uv = t.uv + step
+            t.vel = 0.95 * step  # mild damping: a long gap must not fling it away
 
     # ------------------------------------------------------------------ acquisition
 
@@ -1171,6 +1190,10 @@ class StereoMarkerTracker:
         # Each marker's blob area (left, right) px while paired, its recent peak (decaying 3 %
         # a frame): its size when whole, even after it shrank going behind something.
         self._sizes: dict[str, tuple[float, float]] = {}
+        self._shifted: dict[tuple[bool, str], int] = {}  # (is_left, name): frame found by mean shift
+        self._clean: dict[str, tuple[float, int]] = {}  # last pair found without mean shift: l - r px, frame
+        # The disparities (l - r px) of the markers paired in each of the last frames.
+        self._disp_hist: dict[int, dict[str, float]] = {}
 
     def update(self, left: np.ndarray, right: np.ndarray) -> dict[str, StereoMarker]:
         L, R = self.left, self.right
@@ -1226,6 +1249,12 @@ class StereoMarkerTracker:
                         tpl = cut_template(img, t.uv, t.radius, V.frame)
                         if tpl is not None:
                             self._tpl[(is_left, n)] = tpl
+        paired = {n: v[0] for n, v in self._disp.items() if v[1] == L.frame}
+        for n in paired:
+            if self._shifted.get((True, n)) != L.frame and self._shifted.get((False, n)) != L.frame:
+                self._clean[n] = (paired[n], L.frame)
+        self._disp_hist[L.frame] = paired
+        self._disp_hist.pop(L.frame - _STALE_DISPARITY_FRAMES - 1, None)
         out = {}
         for k, n in enumerate(self.names):
             a, b = ol[n], orr[n]
@@ -1358,12 +1387,43 @@ class StereoMarkerTracker:
                 grew = bad and (tv.jump >= 1.35 or jv > jp + 0.1)
                 if not (tv.merged or (tv.state == "tracked" and grew)):
                     continue
+                # Mean shift following mean shift must keep to where the last pair found
+                # without it puts the marker, moved as the rest of the hand moved in depth
+                # since: a disc on a merged blob creeps towards the look-alike (~0.5 px a
+                # frame), and against each frame's disparity taken from the last, no single
+                # step looks wrong.
+                anchor = self._expected_disparity(n) if self._shifted.get((is_left, n)) == V.frame - 1 else None
                 uv = self._search_on_row(V, n, left if is_left else right, prect, dl, is_left,
-                                         need_look=look_only)
+                                         need_look=look_only or anchor == (), anchor=anchor or None)
                 if uv is not None:
                     V.take(n, uv, tv.area_prev)  # the look-alike's pixels are not the marker's
                     self.recovered += 1
                 break
+
+    def _expected_disparity(self, n: str) -> tuple[float, float] | tuple[()]:
+        """(disparity, tolerance) px that marker ``n`` should show now: its disparity in the
+        last pair found without mean shift (see ``_clean``), moved by the median change
+        of the other markers' disparities since; () when it has no such pair."""
+        c = self._clean.get(n)
+        if c is None:
+            return ()
+        d0, f0 = c
+        age = self.left.frame - f0
+        shift = self._hand_shift(n, f0)
+        if shift is not None:
+            return d0 + shift, 1.0 + 0.1 * age
+        return d0, _disparity_tol(d0, age)
+
+    def _hand_shift(self, n: str, f0: int) -> float | None:
+        """How far (px) the disparities of the markers other than ``n`` moved from tracker
+        frame ``f0`` to their last pairs (median, the hand moving in depth), or None with
+        fewer than two of them paired then and last frame."""
+        then = self._disp_hist.get(f0)
+        if not then:
+            return None
+        moved = [v[0] - then[m] for m, v in self._disp.items()
+                 if m != n and m in then and self.left.frame - v[1] <= 1]
+        return _median(moved) if len(moved) >= 2 else None
 
     def _rectified_now(self) -> tuple[np.ndarray, np.ndarray, list]:
         """(N, 2) rectified px of every marker in the left and the right view as they stand
@@ -1469,12 +1529,14 @@ class StereoMarkerTracker:
             return
 
     def _search_on_row(self, V: MultiMarkerTracker, n: str, bgr: np.ndarray, pr: np.ndarray,
-                       dl: float, is_left: bool, age: int = 1, need_look: bool = False) -> np.ndarray | None:
+                       dl: float, is_left: bool, age: int = 1, need_look: bool = False,
+                       anchor: tuple[float, float] | None = None) -> np.ndarray | None:
         """Marker ``n`` in view ``V`` (raw (H, W, 3) ``bgr``) near the partner's rectified
         point ``pr`` (2,) shifted by the disparity ``dl`` (l - r, rectified px) of ``age``
         frames ago, kept on the partner's row. Found by its look (see
         :mod:`handrecon.marker_template`) when it matches, else, for a fresh disparity
-        only, by mean shift of a marker-sized disc on its colour mask. Returns the raw
+        only, by mean shift of a marker-sized disc on its colour mask, which must then also
+        lie within the ``anchor`` (disparity, tolerance) px when given. Returns the raw
         pixel (2,) or None when the result fails the checks (colour, disparity, depth)."""
         rect = self.rect
         to_rect = rect.left if is_left else rect.right
@@ -1535,13 +1597,21 @@ class StereoMarkerTracker:
             return None
         cr = to_rect(c)[0]
         dnew = _row_disparity(float(cr[0]), float(pr[0]), is_left)
-        if abs(dnew - dl) > _disparity_tol(dl, age):
+        # Against the disparity of ``age`` frames ago moved as the rest of the hand moved in
+        # depth since; twice as far for the marker's own look found there (a fast finger's
+        # disparity moves 2-3 px a frame, more than the rest of the hand's).
+        shift = self._hand_shift(n, V.frame - age) if age > 1 else None
+        if abs(dnew - dl - (shift or 0.0)) > (2.0 if guided else 1.0) * _disparity_tol(dl, age):
+            return None
+        if not guided and anchor is not None and abs(dnew - anchor[0]) > anchor[1]:
             return None
         others = [v[0] for m_, v in self._disp.items() if m_ != n and V.frame - v[1] <= 1]
         if len(others) >= 2:
             med = _median(others)
             if abs(dnew - med) > self.max_disparity_spread * abs(med):
                 return None
+        if not guided:
+            self._shifted[(is_left, n)] = V.frame
         return c
 
     def _centroid_fallback(self, ol, orr, lr, rr, ok) -> None:

@@ -76,6 +76,26 @@ def test_constant_velocity_prediction_then_lost_then_found() -> None:
     assert np.linalg.norm(np.array(obs["ring"].uv) - _layout((14 + j) * v)["ring"]) < 0.5
 
 
+def test_a_hidden_marker_turns_with_the_hand() -> None:
+    """The ring marker hides just as the hand, moving up 4 px a frame, turns and moves
+    down: after its first missed frames it is predicted moving as the markers still seen
+    move (on its own old path it would end ~70 px off in ten frames), and it is tracked
+    again the frame it shows."""
+    tr = MultiMarkerTracker(_model(), TrackerConfig(lost_after=15))
+    pos = np.array([0.0, 40.0])
+    for _ in range(8):
+        pos = pos + (0.0, -4.0)
+        tr.update(_draw(_layout(pos)))
+    for _ in range(10):
+        pos = pos + (0.0, 4.0)
+        obs = tr.update(_draw(_layout(pos), hidden=("ring",)))
+    assert obs["ring"].state == "predicted"
+    assert np.linalg.norm(np.array(obs["ring"].uv) - _layout(pos)["ring"]) < 25
+    obs = tr.update(_draw(_layout(pos + (0.0, 4.0))))
+    assert obs["ring"].state == "tracked"
+    assert np.linalg.norm(np.array(obs["ring"].uv) - _layout(pos + (0.0, 4.0))["ring"]) < 0.5
+
+
 def test_first_search_ignores_lookalikes_in_the_background() -> None:
     # Same-coloured discs of every marker, away from the hand, bigger than the markers.
     extra = [("thumb", (40, 40)), ("index", (290, 220)), ("ring", (30, 200)), ("little", (300, 30))]
@@ -671,3 +691,17 @@ def test_a_lookalike_far_bigger_than_the_hidden_marker_is_not_taken_for_it() -> 
             taken.append(k)
     assert not taken
     assert "tracked" in states[11:13] and all(s == "tracked" for s in states[13:])
+
+
+def test_a_finger_moving_fast_in_depth_past_a_moving_lookalike_stays_tracked() -> None:
+    """A take where the index marker runs into a moving disc of its colour in the left view
+    while its finger moves 2-3 px of disparity a frame, more than the rest of the hand: its
+    look is found again on the partner's epipolar row, and the disparity that confirms it
+    is allowed for the hand's motion in depth (and twice the tolerance for a match of the
+    marker's own look). Before, the index was lost for 20 frames (0.942 tracked)."""
+    rig, frames = _sequence(12, "classic", 640, 40, marker_colored=6, moving=2)
+    model = model_from_picks(frames[0][1], {f: frames[0][3][f]["left"]["uv"] for f in FINGERS})
+    r = evaluate_tracking(rig, frames, model)
+    assert r["tracked_fraction"] >= 0.98
+    assert r["wrong_fraction"] <= 0.01
+    assert r["median_error_px"] < 0.3
