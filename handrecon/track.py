@@ -87,7 +87,7 @@ class TrackerConfig:
     max_candidates: int = 3
     open_spurs: bool = True  # cut thin same-coloured stripes off a marker blob
     # Each centre refined on the ball's limb by colour unmixing (see marker_limb): per-view
-    # error against the ball's centre 0.46 -> 0.18 px median, for ~0.5 ms a pair.
+    # error against the ball's centre 0.46 -> 0.18 px median, for ~0.35-0.45 ms a pair.
     limb_centre: bool = True
     # Missing from both views for longer than this many frames: searched for on every
     # other frame only (see StereoMarkerTracker._searches_due); None: every frame.
