@@ -207,12 +207,12 @@ def _row_disparity(x: float, partner_x: float, is_left: bool) -> float:
     return x - partner_x if is_left else partner_x - x
 
 
-def _hand_velocity(V: "MultiMarkerTracker", skip: str) -> np.ndarray:
-    """(2,) px/frame: the median velocity of the markers other than ``skip`` that view
-    ``V`` tracks cleanly (zero when none): how the hand moves."""
-    vs = [t.vel for n, t in V.tracks.items() if n != skip and t.state == "tracked" and not t.merged]
-    if not vs:
-        return np.zeros(2)
+def _hand_velocity(V: "MultiMarkerTracker", skip: set[str], least: int = 1) -> np.ndarray | None:
+    """(2,) px/frame: the median velocity of the markers not in ``skip`` that view ``V``
+    tracks cleanly (how the hand moves), or None when fewer than ``least`` do."""
+    vs = [t.vel for n, t in V.tracks.items() if n not in skip and t.state == "tracked" and not t.merged]
+    if len(vs) < max(least, 1):
+        return None
     return np.array([_median([v[0] for v in vs]), _median([v[1] for v in vs])])
 
 
@@ -381,11 +381,7 @@ class MultiMarkerTracker:
             else:
                 self._advance(t, f, b)
         if missed:
-            skip = {t.name for t, _ in missed}
-            vs = [t.vel for t in self.tracks.values()
-                  if t.name not in skip and t.state == "tracked" and not t.merged]
-            hand = (np.array([_median([v[0] for v in vs]), _median([v[1] for v in vs])])
-                    if len(vs) >= 2 else None)
+            hand = _hand_velocity(self, {t.name for t, _ in missed}, least=2)
             for t, b in missed:
                 self._advance(t, None, b, hand if t.missing >= _OWN_PATH_FRAMES else None)
 
@@ -436,9 +432,7 @@ class MultiMarkerTracker:
         area = float(area)
         S = cv2.bitwise_and(g.hsv[cy0:cy1, cx0:cx1, 1], sel8)  # the blob's saturation, 0 off it
         ref = cv2.sumElems(S)[0] / area  # the blob's typical saturation
-        cached = self._wlut.get(t.name)
-        lut = cached[1] if cached is not None and abs(cached[0] - ref) < 4 else self._weight_lut(t.name, ref)
-        wimg = cv2.LUT(S, lut)
+        wimg = cv2.LUT(S, self._weight_lut(t.name, ref))
         bx, by = bx + cx0, by + cy0  # in window coordinates
         H_img, W_img = self._size
         at_edge = ((bx == 0 and x0 > 0) or (by == 0 and y0 > 0)
@@ -1392,21 +1386,22 @@ class StereoMarkerTracker:
                 # since: a disc on a merged blob creeps towards the look-alike (~0.5 px a
                 # frame), and against each frame's disparity taken from the last, no single
                 # step looks wrong.
-                anchor = self._expected_disparity(n) if self._shifted.get((is_left, n)) == V.frame - 1 else None
+                chained = self._shifted.get((is_left, n)) == V.frame - 1
+                anchor = self._expected_disparity(n) if chained else None
                 uv = self._search_on_row(V, n, left if is_left else right, prect, dl, is_left,
-                                         need_look=look_only or anchor == (), anchor=anchor or None)
+                                         need_look=look_only or (chained and anchor is None), anchor=anchor)
                 if uv is not None:
                     V.take(n, uv, tv.area_prev)  # the look-alike's pixels are not the marker's
                     self.recovered += 1
                 break
 
-    def _expected_disparity(self, n: str) -> tuple[float, float] | tuple[()]:
+    def _expected_disparity(self, n: str) -> tuple[float, float] | None:
         """(disparity, tolerance) px that marker ``n`` should show now: its disparity in the
         last pair found without mean shift (see ``_clean``), moved by the median change
-        of the other markers' disparities since; () when it has no such pair."""
+        of the other markers' disparities since; None when it has no such pair."""
         c = self._clean.get(n)
         if c is None:
-            return ()
+            return None
         d0, f0 = c
         age = self.left.frame - f0
         shift = self._hand_shift(n, f0)
@@ -1454,7 +1449,8 @@ class StereoMarkerTracker:
             # velocity is void while merged.
             age = V.frame - t.seen_frame
             if t.last_seen is not None and age <= 3:
-                hv = _hand_velocity(V, n)
+                hv = _hand_velocity(V, {n})
+                hv = np.zeros(2) if hv is None else hv
                 guess = t.last_seen + age * hv
                 search = int(max(4.0, 0.5 * t.radius + math.hypot(*hv))) + 2 * age
             else:
