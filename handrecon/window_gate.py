@@ -76,7 +76,7 @@ def gate_windows(views: list[tuple[np.ndarray, list[tuple[int, list, Box | None,
     hsv = cv2.cvtColor(tile, cv2.COLOR_BGR2HSV)
     # Both views' windows on one canvas: view v's markers on byte v of a 16-bit pixel, laid
     # out as the neighbour search's flat buffer (L zero columns end each row, L + 1 zero
-    # rows follow; see segment.forward_neighbour_filter).
+    # rows follow; see segment.forward_neighbour_flat).
     L = max(int(min_extent), 0)
     cw = max(widths) + L
     nc = th * cw
