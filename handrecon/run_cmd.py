@@ -216,6 +216,18 @@ def run_loop(left: str, right: str, calib: Path, colors: Path, hand: Path,
     return result
 
 
+def untracked_hint(result: RunResult, min_frames: int = 20) -> str | None:
+    """What to check when a run of at least ``min_frames`` pairs tracked no marker on more
+    than 5 % of them, else None: such a run is nearly always set up wrong, not unlucky."""
+    if result.frames < min_frames or not result.tracked_fraction:
+        return None
+    if max(result.tracked_fraction.values()) > 0.05:
+        return None
+    return ("no marker was tracked on more than 5 % of the pairs: check that --left and --right "
+            "are not swapped or the same camera, that the calibration is this rig's, and that "
+            "the colours file matches these markers and light (tune-colors --preview shows its masks)")
+
+
 def print_summary(result: RunResult, out=None) -> None:
     out = out or sys.stdout
     fps = result.frames / result.seconds if result.seconds > 0 else 0.0
@@ -239,6 +251,9 @@ def run_command(left: str, right: str, calib: Path, colors: Path, hand: Path,
     result = run_loop(left, right, calib, colors, hand, points, video, png_dir, max_frames,
                       no_render, side_by_side)
     print_summary(result)
+    hint = untracked_hint(result)
+    if hint:
+        print(f"warning: {hint}", file=sys.stderr)
     if points is not None:
         print(f"points: {points}")
     if video is not None and result.rendered:

@@ -157,3 +157,15 @@ def test_sigint_leaves_valid_outputs(session, tmp_path):
         n += 1
     assert n >= 1
     assert not list(tmp_path.glob(".*"))  # no temporary file left behind
+
+
+def test_swapped_cameras_end_with_a_hint_not_silence(session, capsys):
+    """--left and --right swapped: no marker pairs (the disparity has the wrong sign), and
+    the run ends with one warning line saying what to check, not just 0 % tracked."""
+    args = run_args(session, "--no-render", "--max-frames", "25",
+                    **{"--left": session / "right.avi", "--right": session / "left.avi"})
+    assert main(args) == 0
+    err = [l for l in capsys.readouterr().err.splitlines() if l.startswith("warning: no marker")]
+    assert len(err) == 1 and "swapped" in err[0]
+    assert main(run_args(session, "--no-render", "--max-frames", "25")) == 0
+    assert not [l for l in capsys.readouterr().err.splitlines() if l.startswith("warning: no marker")]
