@@ -778,12 +778,28 @@ class StereoSource:
         self.close()
 
 
+def _same_source(a: str, b: str) -> bool:
+    """Whether two SRCs name one device or file (a path through a symlink, an index)."""
+    a, b = str(a), str(b)
+    if a == b:
+        return True
+    if a.isdigit() or b.isdigit():
+        return a.isdigit() and b.isdigit() and int(a) == int(b)
+    pa, pb = Path(a), Path(b)
+    return pa.exists() and pb.exists() and os.path.realpath(pa) == os.path.realpath(pb)
+
+
 def open_stereo(left_spec: str, right_spec: str, **kw: Any) -> StereoSource:
     """Open two SRCs as a StereoSource; keyword arguments go to :func:`open_source`.
 
     Errors name the side ("left source: no such device /dev/video7 ..."); if the second side
-    fails (or the sizes differ) the first is closed before the error propagates.
+    fails (or the sizes differ) the first is closed before the error propagates. Both
+    sides naming one source (the same device or file, however spelled) is an error: it
+    would run with no disparity at all.
     """
+    if _same_source(left_spec, right_spec):
+        raise SourceInitError(f"--left and --right name the same source ({left_spec}): "
+                              "give the two cameras, or the two videos of a take")
     try:
         left = open_source(left_spec, **kw)
     except SourceInitError as exc:

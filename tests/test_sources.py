@@ -396,3 +396,17 @@ def test_read_ahead_close_mid_take_stops_its_thread_and_closes_the_files(tmp_pat
     stereo.close()  # the thread is blocked on a full queue here
     assert not stereo._thread.is_alive()
     assert stereo.source.left.closed and stereo.source.right.closed
+
+
+def test_one_source_named_twice_is_an_init_error(tmp_path):
+    """The same video (or device) for both sides, however spelled, would run with no
+    disparity at all: a clear error before anything opens."""
+    video = write_video(tmp_path / "left.avi", 3)
+    link = tmp_path / "also_left.avi"
+    link.symlink_to(video)
+    for a, b in ((str(video), str(video)), (str(video), str(link)), ("0", "00")):
+        with pytest.raises(SourceInitError, match="same source"):
+            open_stereo(a, b)
+    other = write_video(tmp_path / "right.avi", 3)
+    with open_stereo(str(video), str(other)) as stereo:
+        assert stereo.read().index == 0
