@@ -607,19 +607,28 @@ def test_a_lookalike_taken_in_one_view_while_the_marker_hides_does_not_steer_its
     assert "tracked" in states[12:14] and all(s == "tracked" for s in states[14:])
 
 
+def _ring_lookalike_pair(rig, clear, offset, depth_fraction):
+    """Where a look-alike of the ring marker goes in both views of :func:`_ring_behind_a_ball`:
+    (its colour BGR, left raw px, right raw px), ``offset`` (dx, dy) px from the ring in the
+    left view, on the same rectified row in the right view at ``depth_fraction`` of the
+    hand's disparity (1: the hand's own depth; 1/3: far behind it)."""
+    rect = Rectifier.from_rig(rig)
+    ring_l, ring_r = clear[2]["ring"]["left"]["uv"], clear[2]["ring"]["right"]["uv"]
+    colour = clear[0][int(ring_l[1]), int(ring_l[0])].tolist()
+    d_hand = rect.left(np.array([ring_l]))[0, 0] - rect.right(np.array([ring_r]))[0, 0]
+    fake_l = np.array([ring_l[0] + offset[0], ring_l[1] + offset[1]])
+    fl = rect.left(np.array([fake_l]))[0]
+    fake_r = rect.raw_right(np.array([[fl[0] - d_hand * depth_fraction, fl[1]]]))[0]
+    return colour, fake_l, fake_r
+
+
 def test_a_pair_of_lookalikes_at_the_wrong_depth_does_not_steer_the_search() -> None:
     """While the ring marker hides, discs of its colour show in both views on one epipolar
     row but at a third of the hand's disparity (far behind it): not taken for it, and the
     marker is tracked within a frame of showing again."""
     rig, clear, hidden, model = _ring_behind_a_ball()
-    rect = Rectifier.from_rig(rig)
-    tk = StereoMarkerTracker(model, rect)
-    ring_l, ring_r = clear[2]["ring"]["left"]["uv"], clear[2]["ring"]["right"]["uv"]
-    colour = clear[0][int(ring_l[1]), int(ring_l[0])].tolist()
-    d_hand = rect.left(np.array([ring_l]))[0, 0] - rect.right(np.array([ring_r]))[0, 0]
-    fake_l = np.array([ring_l[0] - 120, ring_l[1] + 40])
-    fl = rect.left(np.array([fake_l]))[0]
-    fake_r = rect.raw_right(np.array([[fl[0] - d_hand / 3, fl[1]]]))[0]
+    tk = StereoMarkerTracker(model, Rectifier.from_rig(rig))
+    colour, fake_l, fake_r = _ring_lookalike_pair(rig, clear, (-120, 40), 1 / 3)
     states = []
     for k in range(18):
         left, right = (hidden[0].copy(), hidden[1].copy()) if 3 <= k < 14 else (clear[0], clear[1])
@@ -667,14 +676,8 @@ def test_a_lookalike_far_bigger_than_the_hidden_marker_is_not_taken_for_it() -> 
     marker hidden in both views comes back at about its size, so this is not it, and the
     marker is tracked within a frame of showing again."""
     rig, clear, hidden, model = _ring_behind_a_ball()
-    rect = Rectifier.from_rig(rig)
-    tk = StereoMarkerTracker(model, rect)
-    ring_l, ring_r = clear[2]["ring"]["left"]["uv"], clear[2]["ring"]["right"]["uv"]
-    colour = clear[0][int(ring_l[1]), int(ring_l[0])].tolist()
-    d_hand = rect.left(np.array([ring_l]))[0, 0] - rect.right(np.array([ring_r]))[0, 0]
-    fake_l = np.array([ring_l[0] + 10, ring_l[1] + 45])
-    fl = rect.left(np.array([fake_l]))[0]
-    fake_r = rect.raw_right(np.array([[fl[0] - d_hand, fl[1]]]))[0]
+    tk = StereoMarkerTracker(model, Rectifier.from_rig(rig))
+    colour, fake_l, fake_r = _ring_lookalike_pair(rig, clear, (10, 45), 1.0)
     for k in range(3):
         tk.update(clear[0], clear[1])
     r_px = math.sqrt(tk.left.tracks["ring"].area / math.pi)
