@@ -18,24 +18,22 @@ Measured on blobs recorded from the tracker on eight rendered sessions (rigs, pa
 dim light, 1280x720), against the ball's projected centre: per-view error median 0.46 ->
 0.18 px, whole-disc x_left - x_right error RMS 0.30-0.62 -> 0.12-0.43 px.
 
-All markers of a frame pair are refined in one batch: every numpy/cv2 call serves all of
-them, so the cost is that of the data (~10 balls x 48 rays x ~30 samples), not of ~60 calls
-per ball. At that size numpy's per-call overhead and its loops over short axes dominate, so
-arrays keep the rays on the last axis (channels and samples outer), maps go to cv2.remap as
-one long row, and the 3 x 3 normal equations are solved by their adjugate. The sample
-points are two planes (x, y) rather than interleaved pairs (numpy's strided loops cost 2x),
-the larger work arrays are kept from call to call (fresh ones cost their page faults), and
-blobs in columns of their own are copied into the mask rather than or-ed.
+All markers of a frame pair are refined in one batch, in three calls: a compiled loop
+(:mod:`handrecon.jit`) walks each ray to the mask's edge and lays out the samples about it;
+one ``cv2.remap`` reads their colours (its SIMD bilinear is ~4x faster than a compiled
+scalar loop); a second compiled loop finds each ray's limb and fits each circle. As numpy
+calls the same work cost ~60 of them with their overheads (~0.4 ms a pair); now ~0.13 ms.
+The walk skips the samples that cannot meet the blob (before the rectangle its nearest
+lookups can land on), and every step keeps the float32 arithmetic and the rounding of the
+numpy and OpenCV calls it replaced: centres agree with them to 1e-13 px.
 """
 
 from __future__ import annotations
 
-import functools
-import math
-import threading
-
 import cv2
 import numpy as np
+
+from .jit import kernel
 
 N_RAYS = 48
 STEP = 0.5            # px between samples along a ray
@@ -50,21 +48,9 @@ ROUNDS = 3            # reweighting rounds of the circle fit
 MIN_RAYS = 8          # rays with a measurable limb needed for a centre
 
 _ANG = np.arange(N_RAYS) * (2 * np.pi / N_RAYS)
-_DX = np.cos(_ANG).astype(np.float32)[:, None]  # (K, 1)
-_DY = np.sin(_ANG).astype(np.float32)[:, None]
-_A = np.stack([np.ones(N_RAYS), np.cos(_ANG), np.sin(_ANG)], 1)  # (K, 3): te = r + a c + b s
-# The fit's moments per ray: 1, c, s, cc, cs, ss, the normal matrix's distinct entries
-# P = (a, b, c, d, e, f) of [[a, b, c], [b, d, e], [c, e, f]].
-_FT = np.stack([np.ones(N_RAYS), np.cos(_ANG), np.sin(_ANG), np.cos(_ANG) ** 2,
-                np.cos(_ANG) * np.sin(_ANG), np.sin(_ANG) ** 2])  # (6, K)
-_RIDGE6 = np.array([1e-9, 0, 0, 1e-9, 0, 1e-9])[:, None]  # 1e-9 on the diagonal
-# That matrix's adjugate, row-major, as a linear map of the products P[i] P[j] (flat 6 i + j):
-# adj = _ADJ_PP @ (P P^T). Cofactors A00, A01, A02, A11, A12, A22 = P[i] P[j] - P[k] P[l].
-_COFACTORS = ((3, 5, 4, 4), (2, 4, 1, 5), (1, 4, 2, 3), (0, 5, 2, 2), (1, 2, 0, 4), (0, 3, 1, 1))
-_ADJ_PP = np.zeros((9, 36))
-for _e, (_i, _j, _k, _l) in enumerate(_COFACTORS[c] for c in (0, 1, 2, 1, 3, 4, 2, 4, 5)):
-    _ADJ_PP[_e, 6 * _i + _j] += 1
-    _ADJ_PP[_e, 6 * _k + _l] -= 1
+_DX = np.cos(_ANG).astype(np.float32)  # (K,) ray directions
+_DY = np.sin(_ANG).astype(np.float32)
+_COS, _SIN = np.cos(_ANG), np.sin(_ANG)  # float64, for the fit: te = r + a cos + b sin
 _HM = int(round(HALF / STEP))
 _NW = 2 * _HM + 1                       # samples in a limb window
 _STEPS = STEP * np.arange(1024, dtype=np.float32)
@@ -77,51 +63,227 @@ _Q0 = -int(_SOFF.min()) - (GAP - _HM - SHIFT)  # samples before the edge
 _Q = np.arange(-_Q0, max(int(_SOFF.max()) + 2 * GAP, int(_SOFF.max()) + GAP - _HM - SHIFT + _NW - 1) + 1)
 _NQ = len(_Q)
 _P = _SOFF + _Q0  # the step search's positions in the samples taken
-_TIE = np.arange(len(_P) - 1, -1, -1, dtype=np.float32)[:, None]  # (NS, 1) step-search tie-break
-assert len(_P) <= 8 and np.all(np.diff(_P) == 1)  # the tie-break's 3 bits; consecutive positions
+_P0, _NS = int(_P[0]), len(_P)
+assert np.all(np.diff(_P) == 1)  # consecutive positions
 assert _Q0 <= _NW - 1  # a window's inner end is never before the ray's start
-_WIN = np.array([0, 1, _NW - 1, _NW])  # running-sum rows that give a window's ends and sum
-
-
-@functools.lru_cache(maxsize=64)
-def _sample_index(J: int) -> np.ndarray:
-    """(NQ, J) the samples taken about a mask edge at sample j of a J-sample ray, held on it."""
-    return np.minimum(np.maximum(np.arange(J) + _Q[:, None], 0), J - 1)
-
-
-@functools.lru_cache(maxsize=64)
-def _window_offsets(R: int) -> np.ndarray:
-    """(2, 4, 3, R) flat offsets in the (3 NQ + 1, R + 1) integral of R rays' colour
-    planes: rows at a window's 0, 1, NW - 1 and NW samples in each channel's plane, columns
-    either side of each ray's."""
-    o = ((_WIN[:, None] + _NQ * np.arange(3)) * (R + 1))[:, :, None] + np.arange(1, R + 1)
-    return np.stack([o, o - 1])
-
-
+assert _P0 + _NS - 1 + 2 * GAP < _NQ and _P0 + GAP - _HM - SHIFT >= 0  # all read from the samples
+_T2 = TUKEY * TUKEY
+_W_MAX = np.float32(FULL_CONTRAST ** 2)
+_DD_MIN = np.float32(MIN_CONTRAST ** 2)
+_FIT_BAND = 0.6 * TUKEY  # px: a ray this close to the circle counts as on it
 _MAX_MAP = 32766  # cv2.remap's limit on a map's rows and columns (SHRT_MAX)
 
 
-def _remap(src: np.ndarray, x: np.ndarray, y: np.ndarray, interp: int) -> np.ndarray:
-    """cv2.remap of ``src`` at the points (x, y), (rows, cols) float32 px each: as one
-    long row where it fits (twice as fast as maps a few dozen wide), else as given (many or
-    large balls). The result keeps the maps' memory order."""
-    if x.size <= _MAX_MAP:
-        x, y = x.reshape(1, -1), y.reshape(1, -1)
-    return cv2.remap(src, x, y, interp)
+@kernel
+def _ray_point(dx, dy, t, lim, n):
+    """A ray's sample point, held inside the item's box: float32 as the start and box."""
+    x = min(max(np.float32(dx * t) + lim[n, 4], lim[n, 0]), lim[n, 2])
+    y = min(max(np.float32(dy * t) + lim[n, 5], lim[n, 1]), lim[n, 3])
+    return x, y
 
 
-_WORK = threading.local()  # per thread: trackers may run side by side
+@kernel
+def _ray_lengths(it):
+    """Per item of ``it`` (see :func:`_limb_samples`): the box and start as float32 (N, 6),
+    the blob's radius r0 (N,) float32 px from its area, the rays' first sample c0 = 1.6 r0
+    + 3 px from the start, and the samples Ji its rays run, to 0.55 r0 inside and at least
+    the 10 px that the search about the mask's edge reads (small, far markers: rays run on
+    past the start). All float32, as the rays are cast."""
+    N = it.shape[0]
+    lim = np.empty((N, 6), np.float32)
+    r0 = np.empty(N, np.float32)
+    c0 = np.empty(N, np.float32)
+    Ji = np.empty(N, np.int64)
+    for n in range(N):
+        for c in range(6):
+            lim[n, c] = np.float32(it[n, c])
+        r0[n] = np.sqrt(np.float32(it[n, 6]) / np.float32(np.pi))
+        c0[n] = np.float32(1.6) * r0[n] + np.float32(3.0)
+        Ji[n] = int(np.ceil(max(np.float32(1.05) * r0[n] + np.float32(3.0), np.float32(10.0)) / np.float32(STEP)))
+    return lim, r0, c0, Ji
 
 
-def _work(key: str, shape: tuple[int, ...], dtype) -> np.ndarray:
-    """A work array no result refers to, kept from call to call (grown as needed): fresh
-    arrays of these sizes (50-250 kB) cost more in page faults than in their use."""
-    size = math.prod(shape)
-    d = _WORK.__dict__
-    a = d.get(key)
-    if a is None or a.size < size or a.dtype != dtype:
-        a = d[key] = np.empty(size, dtype)
-    return a[:size].reshape(shape)
+@kernel
+def _last_inside(sx, sy, dx, dy, x0, y0, x1, y1):
+    """The largest t with (sx, sy) + t (dx, dy) in the box [x0, x1] x [y0, y1] px (-inf if
+    the line misses it; no bound on an axis the ray runs along)."""
+    lo, hi = -np.inf, np.inf
+    for s, d, a, b in ((sx, dx, x0, x1), (sy, dy, y0, y1)):
+        if d == 0.0:
+            if s < a or s > b:
+                return -np.inf
+            continue
+        ta, tb = (a - s) / d, (b - s) / d
+        lo, hi = max(lo, min(ta, tb)), min(hi, max(ta, tb))
+    return hi if hi >= lo else -np.inf
+
+
+@kernel
+def _limb_samples(mask, it):
+    """Where each ray's colours are read: N items x K rays, ray r = n K + k.
+
+    mask (H, W) uint8, the blobs; it (N, 11) float64 per item: its box x0, y0, x1 - 1,
+    y1 - 1 and start x, y px, its blob's area px, and x0, y0, x1, y1 px bounding every
+    mask pixel of its box (NaN: not known). Returns jc (R,) int64: the sample where the
+    ray, outside in, first meets the mask (-1: never); x, y (R NQ,) float32 px: the NQ
+    sample points about it, ray-major; and :func:`_ray_lengths`' c0, Ji, r0 and the most
+    samples a ray runs, J (0: rays too long for the table of steps, none cast).
+    """
+    N = it.shape[0]
+    R = N * N_RAYS
+    jc = np.full(R, -1, np.int64)
+    xs = np.zeros(R * _NQ, np.float32)
+    ys = np.zeros(R * _NQ, np.float32)
+    lim, r0, c0, Ji = _ray_lengths(it)
+    J = 0
+    for n in range(N):
+        J = max(J, Ji[n])
+    if J > len(_STEPS):
+        return jc, xs, ys, c0, Ji, r0, 0
+    bb = it[:, 7:]
+    for n in range(N):
+        sx, sy = np.float64(lim[n, 4]), np.float64(lim[n, 5])
+        for k in range(N_RAYS):
+            r = n * N_RAYS + k
+            dx, dy = _DX[k], _DY[k]
+            # Most of a ray's first samples lie outside the blob: where the ray has not yet
+            # left the box (the point is not held on its edge) and not yet reached the
+            # rectangle of pixels the blob's nearest lookups could land on, there is no
+            # mask pixel to find (margins of 0.01 px keep float32 rounding on the safe side).
+            t_skip, t_from = np.inf, np.inf
+            if bb[n, 0] == bb[n, 0]:
+                t_from = _last_inside(sx, sy, dx, dy, lim[n, 0], lim[n, 1], lim[n, 2], lim[n, 3]) - 0.01
+                t_skip = _last_inside(sx, sy, dx, dy, bb[n, 0] - 0.5, bb[n, 1] - 0.5,
+                                      bb[n, 2] + 0.5, bb[n, 3] + 0.5) + 0.01
+            for j in range(J):
+                t = c0[n] - _STEPS[j]
+                if t_skip < t <= t_from:
+                    continue
+                x, y = _ray_point(dx, dy, t, lim, n)
+                if mask[int(np.rint(y)), int(np.rint(x))] > 127:  # cv2's nearest: half to even
+                    jc[r] = j
+                    break
+            if jc[r] < 0:
+                continue
+            for q in range(_NQ):
+                j = min(max(jc[r] + _Q[q], 0), J - 1)
+                xs[r * _NQ + q], ys[r * _NQ + q] = _ray_point(dx, dy, c0[n] - _STEPS[j], lim, n)
+    return jc, xs, ys, c0, Ji, r0, J
+
+
+@kernel
+def _fit_limbs(S, jc, it, c0, Ji, r0, J):
+    """The limb point on each ray and the circle fit of each item (see :func:`limb_centres`).
+
+    S (R NQ, 4) uint8: the colours (BGR, and a channel not used) at :func:`_limb_samples`'
+    points; jc, c0, Ji, r0, J: what it returned; it (N, 11) its items. Returns (N, 3)
+    float64: the centre x, y and radius px of each item's circle, NaN where refused (fewer
+    than MIN_RAYS rays with a measurable limb, under 6 of them on the circle, or a circle
+    much larger than a whole blob: not this marker's limb).
+    """
+    N = c0.shape[0]
+    K = N_RAYS
+    out = np.full((N, 3), np.nan)
+    te = np.empty(K)
+    wt = np.empty(K)
+    ok = np.zeros(K, np.bool_)
+    for n in range(N):
+        for k in range(K):
+            r = n * K + k
+            ok[k] = False
+            te[k] = 0.0
+            wt[k] = 0.0
+            if jc[r] < 0:
+                continue
+            s0 = r * _NQ
+            # The first steepest colour step over +-GAP samples, outer positions first.
+            best, bi = -1, 0
+            for i in range(_NS):
+                p = s0 + _P0 + i
+                v = 0
+                for c in range(3):
+                    e = np.int64(S[p + 2 * GAP, c]) - np.int64(S[p, c])
+                    v += e * e
+                if v > best:
+                    best, bi = v, i
+            ia = _P0 + bi + GAP - _HM - SHIFT  # the limb window's outer end, in the samples
+            ja = jc[r] + ia - _Q0  # the same on the ray
+            if ja < 0 or ja > Ji[n] - _NW:
+                continue
+            # Its outer end is the background B, its inner end the marker M; the sum of
+            # alpha over it = (sum(p) - NW B).(M - B) / |M - B|^2, and alpha's trapezoid
+            # integral (0 and 1 at the ends) is how far inside the inner end the edge lies.
+            dd = 0
+            num = 0
+            for c in range(3):
+                B = np.int64(S[s0 + ia, c])
+                d = np.int64(S[s0 + ia + _NW - 1, c]) - B
+                tot = 0
+                for q in range(s0 + ia, s0 + ia + _NW):
+                    tot += np.int64(S[q, c])
+                dd += d * d
+                num += (tot - _NW * B) * d
+            if not dd > _DD_MIN:
+                continue
+            sa = np.float32(num) / np.float32(dd)
+            jin = min(ja + _NW - 1, J - 1)
+            te[k] = np.float64((c0[n] - _STEPS[jin]) + np.float32(STEP) * (sa - np.float32(0.5)))
+            wt[k] = np.float64(min(dd, _W_MAX))
+            ok[k] = True
+        m = 0
+        for k in range(K):
+            m += ok[k]
+        if m < MIN_RAYS:
+            continue
+        # Fit te = r + a cos + b sin (a circle centred (a, b) from the start, to first
+        # order: the neglected term is mostly a cos 2 theta ripple, which moves r, not the
+        # centre) by least squares reweighted with Tukey's biweight, from the median.
+        med = np.sort(te[ok])[m // 2]
+        r, a, b = med, 0.0, 0.0
+        for _ in range(ROUNDS):
+            s0 = s1 = s2 = s11 = s12 = s22 = y0 = y1 = y2 = 0.0
+            for k in range(K):
+                if not ok[k]:
+                    continue
+                res = te[k] - (r + a * _COS[k] + b * _SIN[k])
+                u = _T2 - res * res
+                if u <= 0.0:
+                    continue
+                w = wt[k] * u * u
+                c, s = _COS[k], _SIN[k]
+                s0 += w
+                s1 += w * c
+                s2 += w * s
+                s11 += w * c * c
+                s12 += w * c * s
+                s22 += w * s * s
+                y0 += w * te[k]
+                y1 += w * te[k] * c
+                y2 += w * te[k] * s
+            # The normal equations by the adjugate; the ridge keeps an item with no weight
+            # left off a zero determinant (it is refused for its rays).
+            s0 += 1e-9
+            s11 += 1e-9
+            s22 += 1e-9
+            A00, A01, A02 = s11 * s22 - s12 * s12, s2 * s12 - s1 * s22, s1 * s12 - s2 * s11
+            A11, A12, A22 = s0 * s22 - s2 * s2, s1 * s2 - s0 * s12, s0 * s11 - s1 * s1
+            det = s0 * A00 + s1 * A01 + s2 * A02
+            r = (A00 * y0 + A01 * y1 + A02 * y2) / det
+            a = (A01 * y0 + A11 * y1 + A12 * y2) / det
+            b = (A02 * y0 + A12 * y1 + A22 * y2) / det
+        f = 0
+        for k in range(K):
+            if ok[k] and abs(te[k] - (r + a * _COS[k] + b * _SIN[k])) < _FIT_BAND:
+                f += 1
+        if not (np.isfinite(r) and r > 1.0 and f >= 6):
+            continue
+        if r > np.float32(1.5) * r0[n] + np.float32(2.0) and it[n, 6] > 0.8 * np.pi * r * r:
+            continue
+        # float32 starts, as the rays were cast from
+        out[n, 0] = np.float64(np.float32(it[n, 4])) + a
+        out[n, 1] = np.float64(np.float32(it[n, 5])) + b
+        out[n, 2] = r
+    return out
 
 
 Item = tuple[tuple[int, int, int, int], np.ndarray, tuple[int, int], tuple[float, float]]
@@ -144,16 +306,20 @@ def limb_centres(bgr: np.ndarray, items: list[Item]) -> list[tuple[float, float,
     out: list[tuple[float, float, float] | None] = [None] * len(items)
     H, W = bgr.shape[:2]
     mask = np.zeros((H, W), np.uint8)  # the blobs alone: a neighbour's pixels are not limb
-    idx, areas, lims, cols = [], [], [], []
+    idx, rows, cols = [], [], []
     for i, ((x0, y0, x1, y1), blob, (ox, oy), (sx, sy)) in enumerate(items):
         a = cv2.countNonZero(blob)
         if a >= 20:
             idx.append(i)
-            areas.append(a)
-            lims.append((x0, y0, x1 - 1, y1 - 1, sx, sy))
-            cols.append((ox, ox + blob.shape[1], oy, blob))
+            bh, bw = blob.shape
+            rows.append((x0, y0, x1 - 1, y1 - 1, sx, sy, a, ox, oy, ox + bw - 1, oy + bh - 1))
+            cols.append((ox, ox + bw, oy, blob))
+    if not idx:
+        return out
     # Blobs in columns of their own (each in its window of a tile) are copied in, which is
-    # twice as fast as or-ing them in; blobs that may overlap are or-ed.
+    # twice as fast as or-ing them in; blobs that may overlap are or-ed. Where the blobs
+    # have columns of their own, an item's box holds only its blob, whose array bounds the
+    # mask there; elsewhere no bound is known.
     cols.sort(key=lambda c: c[0])
     alone = all(a[1] <= b[0] for a, b in zip(cols, cols[1:]))
     for ox, ox1, oy, blob in cols:
@@ -161,117 +327,20 @@ def limb_centres(bgr: np.ndarray, items: list[Item]) -> list[tuple[float, float,
             mask[oy:oy + blob.shape[0], ox:ox1] = blob
         else:
             mask[oy:oy + blob.shape[0], ox:ox1] |= blob
-    N = len(idx)
-    if N == 0:
+    it = np.array(rows, np.float64)
+    if not alone:
+        it[:, 7:] = np.nan
+    jc, x, y, c0, Ji, r0, J = _limb_samples(mask, it)
+    if J == 0:
         return out
-    lim = np.array(lims, np.float32)  # x0, y0, x1 - 1, y1 - 1, start x, start y
-    r0 = np.sqrt(np.array(areas, np.float32) / np.float32(math.pi))
-    # Samples per ray, from 1.6 r0 + 3 in: to 0.55 r0, and at least the 10 px that the
-    # search about the mask's edge reads (small, far markers: rays run on past the start).
-    Ji = np.ceil(np.maximum(1.05 * r0 + 3.0, 10.0) / STEP).astype(int)
-    J = int(Ji.max())
-    if J > len(_STEPS) or J < _NW + 2 * GAP + 4:
-        return out
-    # Arrays are laid out rays last, ray (k, n) = ray k of item n at k N + n: numpy's
-    # loops over a short last axis cost several times their data.
-    c0 = 1.6 * r0 + 3.0  # (N,) the rays' first sample, px from the start
-    T = (c0[:, None] - _STEPS[:J]).ravel()  # (N J,) distances from the start, outside in
-    lr = np.repeat(lim.T, J, axis=1)  # (6, N J) x0, y0, x1 - 1, y1 - 1, start x, start y
-    # Sample points, x and y (K, N J) each, held inside each marker's box (beyond it: other
-    # windows, or nothing). Separate planes: numpy is several times faster on them than on
-    # interleaved (x, y), and cv2.remap takes them as they are.
-    mx = np.multiply(_DX, T, out=_work("mx", (N_RAYS, N * J), np.float32))
-    my = np.multiply(_DY, T, out=_work("my", (N_RAYS, N * J), np.float32))
-    mx += lr[4]  # the start
-    my += lr[5]
-    np.minimum(np.maximum(mx, lr[0], out=mx), lr[2], out=mx)  # the box
-    np.minimum(np.maximum(my, lr[1], out=my), lr[3], out=my)
-    R = N * N_RAYS
-    # The mask first: its outer edge on each ray bounds where the limb is sought, so the
-    # colours are sampled only from 10 samples outside it to 6 inside (17 of ~30). Maps
-    # go to remap as one row: OpenCV's remap is ~2x slower on maps only ~20 wide.
-    inside = _remap(mask, mx, my, cv2.INTER_NEAREST).reshape(R, J) > 127
-    jc = np.argmax(inside, axis=1)  # (R,) the mask's outer edge on each ray
-    rowj = np.arange(0, R * J, J)  # ray r's samples are r J + j
-    ok = inside.ravel()[jc + rowj]
-    # (NQ, R) the samples taken, sample-major
-    at = np.take(_sample_index(J), jc, axis=1)
-    at += rowj
-    # BGRA: OpenCV's remap of 4 channels is twice as fast as of 3; the 4th is not used.
-    bgra = cv2.cvtColor(bgr, cv2.COLOR_BGR2BGRA, dst=_work("bgra", (H, W, 4), np.uint8))
-    S = _remap(bgra, np.take(mx, at), np.take(my, at), cv2.INTER_LINEAR)
-    S = cv2.transpose(S.reshape(_NQ * R, 4))[:3].reshape(3, _NQ, R)  # uint8 colour planes
-    # |colour step| over +-GAP samples centred at sample jc + SOFF + GAP
-    p0, p1 = int(_P[0]), int(_P[-1]) + 1  # the search positions are consecutive
-    # (3, NS, R) in float32, exact for these integers
-    dv = np.subtract(S[:, p0 + 2 * GAP:p1 + 2 * GAP], S[:, p0:p1], dtype=np.float32)
-    dv *= dv
-    # The first steepest: |step|^2 (integers, exact in float32) x 8 + a tie-break favouring
-    # the outer positions, maximised down the search axis (numpy's argmax across it is slow).
-    key = dv.sum(0)
-    key *= 8
-    key += _TIE
-    ks = key.max(0).astype(np.int32) & 7  # NS - 1 - the position of the first maximum
-    ia = (p1 - 1 + GAP - _HM - SHIFT) - ks  # outer end of each ray's limb window, in S
-    ja = jc + (ia - _Q0)  # the same on the ray
-    # 0 <= ja <= J_n - NW, as one unsigned comparison
-    last = (Ji - _NW).astype(np.uintp)
-    ok &= (ja.astype(np.intp, copy=False).view(np.uintp).reshape(N_RAYS, N) <= last).ravel()
-    # Window sums down the sample axis from the planes' integral image: a column's running
-    # sum is the difference of two integral columns. The window's ends come from the same
-    # running sums: its outer end is the background B, its inner end the marker M.
-    I = cv2.integral(S.reshape(3 * _NQ, R), sum=_work("I", (3 * _NQ + 1, R + 1), np.int32))
-    wo = _window_offsets(R)
-    at = np.add(ia * (R + 1), wo, out=_work("wo", wo.shape, wo.dtype))
-    g = np.take(I, at, out=_work("g", wo.shape, np.int32))  # (2, 4, 3, R)
-    g = (g[0] - g[1]).astype(np.float32)  # running sums at the window's 0, 1, NW - 1, NW
-    B = g[1] - g[0]  # (3, R)
-    d = (g[3] - g[2]) - B  # M - B
-    dd = np.einsum("cr,cr->r", d, d)
-    ok &= dd > MIN_CONTRAST ** 2
-    # sum of alpha over the window = (sum(p) - NW B).(M - B) / |M - B|^2; alpha's trapezoid
-    # integral (0 and 1 at the ends) is how far inside the window's inner end the edge lies.
-    sa = np.einsum("cr,cr->r", (g[3] - g[0]) - _NW * B, d) / np.maximum(dd, 1e-6)
-    ja = np.minimum(ja + (_NW - 1), J - 1)  # the window's inner end (ja >= -Q0 > -NW)
-    te = (c0 - _STEPS[ja].reshape(N_RAYS, N)) + STEP * (sa.reshape(N_RAYS, N) - 0.5)
-    te = te.astype(np.float64)  # (K, N) limb distance from the start, px
-    ok = ok.reshape(N_RAYS, N)
-    n_ok = ok.sum(0)
-    # Fit te = r + a cos + b sin (a circle centred (a, b) from the start, to first order: the
-    # neglected term is mostly a cos 2 theta ripple, which moves r, not the centre) by least
-    # squares reweighted with Tukey's biweight; rays weighted up to FULL_CONTRAST.
-    E = np.empty((2, N_RAYS, N))  # per ray: its weight, and weight x te
-    E[0] = np.minimum(dd.reshape(N_RAYS, N), FULL_CONTRAST ** 2) * ok
-    np.multiply(E[0], te, out=E[1])
-    med = np.where(ok, te, np.inf)
-    med.sort(axis=0)
-    med = np.take(med, (n_ok // 2) * N + np.arange(N))
-    res = te - med
-    n_ok = n_ok.tolist()
-    t2 = TUKEY * TUKEY
-    with np.errstate(divide="ignore", invalid="ignore"):  # a singular item: refused below
-        for _ in range(ROUNDS):
-            tk = np.square(res)  # Tukey's biweight (t2 - res^2)_+^2, in place
-            np.subtract(t2, tk, out=tk)
-            np.maximum(tk, 0.0, out=tk)
-            tk *= tk
-            Y = _FT @ (E * tk)  # (2, 6, N) weighted moments of 1 and of te
-            # The normal equations by the adjugate. The ridge keeps a degenerate item (no
-            # weight left) off a zero determinant; such an item is refused below.
-            Y[0] += _RIDGE6  # (6, N) a, b, c, d, e, f of the symmetric 3 x 3
-            adj = _ADJ_PP @ (Y[0, :, None] * Y[0]).reshape(36, N)  # (9, N) adjugate, row-major
-            # adj @ (its first column, right-hand side): (det, 0, 0) and det * (r, a, b)
-            Z = np.einsum("ijn,kjn->kin", adj.reshape(3, 3, N), Y[:, :3])
-            sol = Z[1] / Z[0, 0]  # (3, N) r, a, b
-            res = te - _A @ sol
-    # Accept per item (a few items: plain Python beats a dozen numpy calls on them).
-    n_fit = ((np.abs(res) < 0.6 * TUKEY) & ok).sum(0).tolist()  # rays on the circle
-    r_big = (1.5 * r0 + 2).tolist()
-    start = lim[:, 4:].tolist()  # float32, as the rays were cast from
-    for n, (rr, a, b) in enumerate(zip(*sol.tolist())):
-        if not (math.isfinite(rr) and rr > 1.0 and n_ok[n] >= MIN_RAYS and n_fit[n] >= 6):
-            continue
-        if rr > r_big[n] and areas[n] > 0.8 * math.pi * rr * rr:
-            continue  # a circle much larger than a whole blob: not this marker's limb
-        out[idx[n]] = (start[n][0] + a, start[n][1] + b, rr)
+    # The colours by OpenCV's remap (SIMD, several times faster than a compiled loop at
+    # this): BGRA, whose remap is twice as fast as BGR's; maps as one long row where they fit.
+    bgra = cv2.cvtColor(bgr, cv2.COLOR_BGR2BGRA)
+    if x.size <= _MAX_MAP:
+        S = cv2.remap(bgra, x.reshape(1, -1), y.reshape(1, -1), cv2.INTER_LINEAR)
+    else:
+        S = cv2.remap(bgra, x.reshape(-1, _NQ), y.reshape(-1, _NQ), cv2.INTER_LINEAR)
+    for n, (cx, cy, r) in enumerate(_fit_limbs(S.reshape(-1, 4), jc, it, c0, Ji, r0, J).tolist()):
+        if r == r:
+            out[idx[n]] = (cx, cy, r)
     return out

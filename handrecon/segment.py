@@ -28,6 +28,11 @@ of p, and reaches p inside it. So both tests are bounded: M[a][b](s) = "s + (a, 
 reachable from s" obeys M[a][b] = A(s + (a, b)) & (M[a-1][b] | M[a][b-1] | M[a-1][b-1]),
 and kept(p) = OR over (a, b) in [0, L]^2 of (M[a][b] & good)(p - (a, b)). That is about
 3 (L + 1)^2 whole-array bitwise operations, independent of the image content.
+
+They run compiled (:func:`fns_bits`, :mod:`handrecon.jit`) on one plane at a time packed
+64 pixels to a word, the one implementation for whole images (:func:`forward_neighbour_filter`,
+plane by plane) and for the tracker's search windows (:mod:`handrecon.window_gate`): on a
+40-50 px window each numpy call cost its overhead, not its pixels.
 """
 
 from __future__ import annotations
@@ -36,6 +41,7 @@ import cv2
 import numpy as np
 
 from .colors import ColorModel, MarkerColor
+from .jit import kernel
 
 
 def to_hsv(bgr: np.ndarray) -> np.ndarray:
@@ -108,55 +114,138 @@ def forward_neighbour_filter(mask: np.ndarray, min_extent: int) -> np.ndarray:
     if L <= 0:
         return mask.copy()
     h, w = mask.shape
-    # Row-major with L zero columns after each row, a shift by (a, b) is the offset b W + a
-    # of one flat buffer: every step runs on contiguous slices (measured 1.6x faster than
-    # 2D strided views on tracking windows) and no shift carries a pixel into the next
-    # row's start (it lands in the zero columns).
-    W = w + L
-    buf = np.zeros((h + L + 1) * W, mask.dtype)
-    buf[:h * W].reshape(h, W)[:, :w] = mask
-    return forward_neighbour_flat(buf, h * W, W, L).reshape(h, W)[:, :w].copy()
-
-
-def forward_neighbour_flat(buf: np.ndarray, n: int, W: int, L: int) -> np.ndarray:
-    """The forward neighbour search (module docstring) on a padded flat buffer, L >= 1:
-    buf ((h + L + 1) W,) holds h rows of width W whose last L columns are zero (shifts by
-    (a, b) are then the offsets b W + a), n = h W. Returns the (n,) kept pixels.
-
-    Operations that cannot change a pixel are left out: every M[a, b] lies within
-    M[0, 0] = the mask, so M[0, 0] & good = good, and the M[a, b] that make up good
-    (a == L or b == L) need no "& good"; kept needs no final "& mask" (M[a, b] at s lies
-    within the mask at s + (a, b), where it is put)."""
-    M: dict[tuple[int, int], np.ndarray] = {}
-    good = None
-    for a in range(L + 1):
-        for b in range(L + 1):
-            if a == 0 and b == 0:
-                M[0, 0] = buf[:n]
-                continue
-            if a == 0:
-                prev = M[0, b - 1]
-            elif b == 0:
-                prev = M[a - 1, 0]
-            else:
-                prev = M[a - 1, b] | M[a, b - 1]
-                prev |= M[a - 1, b - 1]
-            o = b * W + a
-            cur = M[a, b] = np.bitwise_and(buf[o:o + n], prev, out=prev if a and b else None)
-            if a == L or b == L:
-                if good is None:
-                    good = cur.copy()
-                else:
-                    good |= cur
-    kept = np.zeros_like(buf)
-    kept[:n] = good
-    for (a, b), mm in M.items():
-        if a == 0 and b == 0:
+    out = np.zeros_like(mask)
+    nb = 8 * words_per_row(w, L)
+    present = int(np.bitwise_or.reduce(mask, axis=None))
+    # Planes accepting the same pixels keep the same pixels: a 0/255 mask is searched once.
+    groups: list[list] = []  # [bits, accepted (h, w) bool, its count]
+    on = mask != 0
+    if present and np.count_nonzero(mask == present) == np.count_nonzero(on):
+        groups.append([mask.dtype.type(present), on, 0])  # one value: one search
+        present = 0
+    for plane in range(8 * mask.dtype.itemsize):
+        if not present >> plane & 1:
             continue
-        o = b * W + a
-        if a < L and b < L:
-            mm &= good  # M[a, b] is not needed again
-        kept[o:o + n] |= mm
+        bit = mask.dtype.type(1) << mask.dtype.type(plane)
+        on = (mask & bit) != 0
+        count = int(np.count_nonzero(on))
+        for g in groups:
+            if g[2] == count and np.array_equal(g[1], on):
+                g[0] |= bit
+                break
+        else:
+            groups.append([bit, on, count])
+    for bits, on, _ in groups:
+        rows = np.zeros((h, nb), np.uint8)
+        rows[:, :(w + 7) // 8] = np.packbits(on, axis=1, bitorder="little")
+        kept = fns_bits(rows.view(np.uint64).ravel(), h, L)
+        keep = np.unpackbits(kept.view(np.uint8).reshape(h, nb), axis=1, count=w, bitorder="little")
+        out |= np.where(keep > 0, mask & bits, mask.dtype.type(0))
+    return out
+
+
+def words_per_row(w: int, L: int) -> int:
+    """64-bit words per packed row of w pixels for :func:`fns_bits` (L zero bits to spare)."""
+    return (w + L) // 64 + 1
+
+
+@kernel
+def shift_bits(src: np.ndarray, d: int, out: np.ndarray) -> None:  # pragma: no cover (compiled)
+    """out = the packed pixels of ``src`` (n,) uint64 moved by d, 0 < |d| < 64: out's bit x
+    is src's bit x + d, counting across words (so across rows of a flat image: callers
+    keep the bits that cross a row's end out of every pixel they use)."""
+    n = src.shape[0]
+    if d > 0:
+        sd, sc = np.uint64(d), np.uint64(64 - d)
+        lo, hi, dst = src[0:n - 1], src[1:n], out[0:n - 1]
+        for i in range(n - 1):
+            dst[i] = (lo[i] >> sd) | (hi[i] << sc)
+        out[n - 1] = src[n - 1] >> sd
+    else:
+        sd, sc = np.uint64(-d), np.uint64(64 + d)
+        lo, hi, dst = src[0:n - 1], src[1:n], out[1:n]
+        for i in range(n - 1):
+            dst[i] = (hi[i] << sd) | (lo[i] >> sc)
+        out[0] = src[0] << sd
+
+
+@kernel
+def fns_bits(A: np.ndarray, h: int, L: int) -> np.ndarray:  # pragma: no cover (compiled)
+    """The forward neighbour search (module docstring) of one bit plane, L >= 1; the one
+    implementation, for whole images here and the tracker's windows (window_gate).
+
+    A (h nw,) uint64: h packed rows of nw words (:func:`words_per_row`), pixel x at bit
+    x % 64 of the row's word x // 64 (little-endian ``np.packbits`` order), zero beyond the
+    image's width. Returns the kept pixels, packed alike.
+
+    64 pixels per operation, and every step one loop over the whole flat buffer: a shift
+    by (a, b) is the offset b nw words plus a move by a bits. A move carries bits across a
+    row's end, but only from the last L bits of a row, which are zero, or into them,
+    where every M[a, b] is zero: M[a, b] lies within the mask. Operations that cannot
+    change a pixel are left out: M[0, 0] & good = good, and the M[a, b] that make up good
+    (a == L or b == L) need no "& good"."""
+    n = A.shape[0]
+    nw = n // h
+    q = L + 1
+    N = n + q * nw  # L + 1 zero rows after the image: shifted reads stay inside
+    S = np.zeros((q, N), np.uint64)  # S[a]: the image moved by a (bit x = pixel x + a)
+    S[0, :n] = A
+    for a in range(1, q):
+        shift_bits(S[0], a, S[a])
+    M = np.empty((q * q, n), np.uint64)  # M[a q + b]
+    M[0] = A
+    good = np.zeros(n, np.uint64)
+    for a in range(q):
+        for b in range(q):
+            if a == 0 and b == 0:
+                continue
+            src = S[a, b * nw:b * nw + n]
+            cur = M[a * q + b]
+            if a == 0:
+                p = M[b - 1]
+                for i in range(n):
+                    cur[i] = src[i] & p[i]
+            elif b == 0:
+                p = M[(a - 1) * q]
+                for i in range(n):
+                    cur[i] = src[i] & p[i]
+            else:
+                p1, p2, p3 = M[(a - 1) * q + b], M[a * q + b - 1], M[(a - 1) * q + b - 1]
+                for i in range(n):
+                    cur[i] = src[i] & (p1[i] | p2[i] | p3[i])
+            if a == L or b == L:
+                for i in range(n):
+                    good[i] |= cur[i]
+    kept = np.zeros(N, np.uint64)
+    kept[:n] = good
+    for a in range(q):
+        for b in range(q):
+            if a == 0 and b == 0:
+                continue
+            # M[a, b] at s is kept at s + (a, b): b rows down, moved by -a (and-ed with
+            # good where that can change it), in one pass.
+            cur = M[a * q + b]
+            dst = kept[b * nw:b * nw + n]
+            inner = a < L and b < L
+            if a == 0:
+                if inner:
+                    for i in range(n):
+                        dst[i] |= cur[i] & good[i]
+                else:
+                    for i in range(n):
+                        dst[i] |= cur[i]
+                continue
+            sa, sc = np.uint64(a), np.uint64(64 - a)
+            c0, c1, d1 = cur[0:n - 1], cur[1:n], dst[1:n]
+            if inner:
+                g0, g1 = good[0:n - 1], good[1:n]
+                for i in range(n - 1):
+                    d1[i] |= ((c1[i] & g1[i]) << sa) | ((c0[i] & g0[i]) >> sc)
+                dst[0] |= (cur[0] & good[0]) << sa
+            else:
+                for i in range(n - 1):
+                    d1[i] |= (c1[i] << sa) | (c0[i] >> sc)
+                dst[0] |= cur[0] << sa
     return kept[:n]
 
 

@@ -10,8 +10,9 @@ Per view, every frame:
    colour model (hue bins, saturation range, value floor); the windows of all markers are
    stacked as bit planes of one small image so the forward neighbour search runs once.
 3. ``cv2.CamShift`` on the marker's cleaned mask from the predicted window; the reported
-   point is the sub-pixel centroid (binary moments) of the marker's pixels in CAMSHIFT's
-   final window.
+   point is the sub-pixel centroid of the marker's blob in CAMSHIFT's final window (its
+   pixels weighted by saturation, :mod:`handrecon.blob_moments`), put on the ball's limb
+   (:mod:`handrecon.marker_limb`).
 4. States: ``tracked`` (found this frame); ``predicted`` (not found: carried forward by a
    constant-velocity prediction, the search window a radius larger for each of the
    first two missed frames; beyond that the searches below take over); ``lost`` after
@@ -42,6 +43,7 @@ from dataclasses import dataclass, field, replace
 import cv2
 import numpy as np
 
+from .blob_moments import saturation_sum, weighted_moments
 from .colors import ColorModel
 from .marker_centre import fit_circle
 from .marker_limb import limb_centres
@@ -428,11 +430,10 @@ class MultiMarkerTracker:
         picked = self._pick_blob(t, g.clean[cy0:cy1, cx0:cx1], (px - cx0, py - cy0))
         if picked is None:
             return None
-        sel8, (bx, by, bw, bh, area), outline = picked
+        sel8, (bx, by, bw, bh, area) = picked
         area = float(area)
-        S = cv2.bitwise_and(g.hsv[cy0:cy1, cx0:cx1, 1], sel8)  # the blob's saturation, 0 off it
-        ref = cv2.sumElems(S)[0] / area  # the blob's typical saturation
-        wimg = cv2.LUT(S, self._weight_lut(t.name, ref))
+        sat = g.hsv[cy0:cy1, cx0:cx1, 1]
+        lut = self._weight_lut(t.name, saturation_sum(sel8, sat) / area)  # from its typical saturation
         bx, by = bx + cx0, by + cy0  # in window coordinates
         H_img, W_img = self._size
         at_edge = ((bx == 0 and x0 > 0) or (by == 0 and y0 > 0)
@@ -445,7 +446,7 @@ class MultiMarkerTracker:
             # The marker has run into a look-alike of its own colour (an object behind it):
             # colour cannot separate them. Mean shift with a marker-sized disc from the
             # prediction gives a usable estimate; it is reported as predicted, not tracked.
-            wgt = wimg.astype(np.float32)
+            wgt = cv2.LUT(cv2.bitwise_and(sat, sel8), lut).astype(np.float32)
             yy, xx = np.mgrid[0:cy1 - cy0, 0:cx1 - cx0].astype(np.float32)
             c = np.array((px - cx0, py - cy0))
             for _ in range(3):
@@ -455,12 +456,11 @@ class MultiMarkerTracker:
                     break
                 c = np.array([(ww * xx).sum() / ww.sum(), (ww * yy).sum() / ww.sum()])
             return _Measured(np.array([x0 + cx0 + c[0], y0 + cy0 + c[1]]), area, (x0 + cx, y0 + cy, cw, ch), True)
-        mo = cv2.moments(wimg, False)
-        m00 = mo["m00"]
+        m00, m10, m01 = weighted_moments(sel8, sat, lut)
         if m00 <= 0:
             return None
         ox, oy = x0 + cx0, y0 + cy0
-        cen = (ox + mo["m10"] / m00, oy + mo["m01"] / m00)
+        cen = (ox + m10 / m00, oy + m01 / m00)
         limb = self.cfg.limb_centre
         if limb and t.limb_offset is not None and t.limb_frame == self.frame - 1:
             # The limb fit needs a start near the ball's centre; last frame's centre moved
@@ -471,7 +471,7 @@ class MultiMarkerTracker:
         else:
             t.centroid = None
             uv = np.array(cen)
-            centre = self._circle_centre(t, sel8, area, self.frame, outline)
+            centre = self._circle_centre(t, sel8, area, self.frame)
             if centre is not None:
                 t.centroid = cen
                 uv = np.array((ox + centre[0], oy + centre[1]))
@@ -480,9 +480,8 @@ class MultiMarkerTracker:
 
     def _pick_blob(self, t: _Track, sub: np.ndarray, pc: tuple[float, float]):
         """The marker's connected blob in CAMSHIFT's crop: (mask (h, w) uint8 0/255 of the
-        blob, (x, y, w, h, area) px in the crop, its outer outline (N, 1, 2) int32 px or
-        None) or None. Blobs under ``need`` pixels are noise; of several sizeable ones, the
-        one nearest the prediction ``pc``.
+        blob, (x, y, w, h, area) px in the crop) or None. Blobs under ``need`` pixels are
+        noise; of several sizeable ones, the one nearest the prediction ``pc``.
 
         Most crops hold the marker alone: a bare labelling says so for less than its
         outline or the labelling with statistics cost (1.5 vs 3.4 and 4.7 us); the circle
@@ -496,7 +495,7 @@ class MultiMarkerTracker:
             area = cv2.countNonZero(sub)
             if area < need:
                 return None
-            return sub, (*cv2.boundingRect(sub), area), None
+            return sub, (*cv2.boundingRect(sub), area)
         n, lab, stats, cents = cv2.connectedComponentsWithStats(sub, connectivity=8)
         areas = stats[1:, cv2.CC_STAT_AREA]
         ok = np.nonzero(areas >= need)[0]
@@ -509,11 +508,10 @@ class MultiMarkerTracker:
             best = 1 + int(ok[np.argmin(np.hypot(cxy[:, 0], cxy[:, 1]))])
         else:
             best = 1 + int(ok[np.argmax(areas[ok])])
-        return cv2.compare(lab, best, cv2.CMP_EQ), stats[best].tolist(), None
+        return cv2.compare(lab, best, cv2.CMP_EQ), stats[best].tolist()
 
     @staticmethod
-    def _circle_centre(t: _Track, blob: np.ndarray, area: float, frame: int,
-                       outline: np.ndarray | None = None) -> tuple[float, float] | None:
+    def _circle_centre(t: _Track, blob: np.ndarray, area: float, frame: int) -> tuple[float, float] | None:
         """The ball's centre from a circle fit when its disc is partly hidden (see
         :mod:`handrecon.marker_centre`), else None (the weighted centroid stands).
 
@@ -527,7 +525,7 @@ class MultiMarkerTracker:
         w = t.whole
         if w is not None and frame - w[0] < _WHOLE_FOR and 0.98 <= area / w[1] <= 1.06:
             return None
-        fit = fit_circle(blob, t.r_fit, outline)
+        fit = fit_circle(blob, t.r_fit)
         if fit is None:
             t.fit_misses += 1
             if t.fit_misses > 10:  # the prior may be stale (the hand moved in depth)

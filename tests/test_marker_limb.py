@@ -111,3 +111,20 @@ def test_a_large_batch_of_large_balls():
     for k, g in enumerate(got):
         assert g is not None
         assert np.hypot(g[0] - 84 * k - 39.3, g[1] - 40.6) < 0.2
+
+
+@pytest.mark.parametrize("centre", [(23.4, 24.7), (9.6, 24.2), (24.1, 38.4), (8.8, 9.3)])
+def test_a_blob_given_as_its_crop_gets_what_the_whole_mask_gets(centre):
+    """The rays skip what cannot meet a blob passed as its bounding crop; the result is the
+    same as for the whole window's mask, also for a ball cut by the window's edge (rays held
+    on that edge) and a blob with a stray pixel off its disc."""
+    bgr, mask = _render(centre, 9.0, [(60, 20, 20), (220, 170, 200)])
+    mask[2, 30] = 255  # a separate pixel widens the crop unevenly
+    ys, xs = np.nonzero(mask)
+    x0, y0, x1, y1 = xs.min(), ys.min(), xs.max() + 1, ys.max() + 1
+    start = tuple(_centroid(mask))
+    (whole,) = limb_centres(bgr, [_item(bgr, mask, start)])
+    (crop,) = limb_centres(bgr, [((0, 0, 48, 48), mask[y0:y1, x0:x1].copy(), (int(x0), int(y0)), start)])
+    assert whole is not None
+    assert crop == whole
+    assert np.hypot(whole[0] - centre[0], whole[1] - centre[1]) < 0.6

@@ -56,25 +56,35 @@ def _structured_masks(rng: np.random.Generator) -> list[np.ndarray]:
     return out
 
 
+# Accepted values: 255 in uint8 masks, one high bit plane in uint16 stacks.
+DTYPES = [(np.uint8, 255), (np.uint16, 1 << 13)]
+
+
+@pytest.mark.parametrize("dtype,on", DTYPES)
 @pytest.mark.parametrize("seed", [0, 1, 2])
 @pytest.mark.parametrize("L", [0, 1, 2, 3, 5])
-def test_fast_fns_equals_reference_random(seed: int, L: int) -> None:
+def test_fast_fns_equals_reference_random(seed: int, L: int, dtype, on: int) -> None:
     rng = np.random.default_rng(seed * 100 + L)
     for density in (0.15, 0.4, 0.65):
-        m = np.where(rng.random((23, 29)) < density, 255, 0).astype(np.uint8)
-        np.testing.assert_array_equal(forward_neighbour_filter(m, L), reference_fns(m, L))
+        m = np.where(rng.random((23, 29)) < density, on, 0).astype(dtype)
+        got = forward_neighbour_filter(m, L)
+        assert got.dtype == m.dtype
+        np.testing.assert_array_equal(got, reference_fns(m, L))
 
 
+@pytest.mark.parametrize("dtype,on", DTYPES)
 @pytest.mark.parametrize("seed", [3, 4])
 @pytest.mark.parametrize("L", [2, 3, 4])
-def test_fast_fns_equals_reference_structured(seed: int, L: int) -> None:
+def test_fast_fns_equals_reference_structured(seed: int, L: int, dtype, on: int) -> None:
     for m in _structured_masks(np.random.default_rng(seed)):
+        m = np.where(m > 0, on, 0).astype(dtype)
         np.testing.assert_array_equal(forward_neighbour_filter(m, L), reference_fns(m, L))
 
 
 def test_fns_bit_planes_are_independent() -> None:
     rng = np.random.default_rng(7)
     planes = [np.where(rng.random((20, 26)) < d, 1, 0).astype(np.uint16) for d in (0.2, 0.5, 0.7)]
+    planes.append(planes[1])  # two planes alike (searched once) beside different ones
     stack = sum(p << k for k, p in enumerate(planes)).astype(np.uint16)
     out = forward_neighbour_filter(stack, 3)
     for k, p in enumerate(planes):
@@ -109,3 +119,13 @@ def test_hsv_gate_selects_marker_hue_and_saturation() -> None:
     got = marker_mask(bgr, m)[0] > 0
     h = to_hsv(bgr)[0]
     np.testing.assert_array_equal(got, np.isin(hue_bin(h[:, 0]), [5, 6]) & (h[:, 1] >= 120) & (h[:, 2] >= 40))
+
+
+@pytest.mark.parametrize("dtype,on", DTYPES)
+@pytest.mark.parametrize("L", [1, 2, 3])
+def test_fast_fns_equals_reference_wide(L: int, dtype, on: int) -> None:
+    # Rows of 62-130 px span one to three 64-pixel words, runs crossing word boundaries.
+    rng = np.random.default_rng(20 + L)
+    for w in (62, 63, 64, 65, 127, 130):
+        m = np.where(rng.random((9, w)) < 0.45, on, 0).astype(dtype)
+        np.testing.assert_array_equal(forward_neighbour_filter(m, L), reference_fns(m, L), err_msg=str(w))

@@ -1,0 +1,53 @@
+"""The one place that compiles Python loops to machine code (numba).
+
+Why: tracking works on ten small windows per stereo pair. Written as numpy or OpenCV calls,
+each step costs its call overhead (a few microseconds) rather than its few thousand pixels,
+and a pair needs hundreds of such calls. The same steps as plain loops, compiled, cost their
+data. Every kernel is compiled without fast-math (results must not depend on reordering) and
+cached on disk, so only the first run of a version pays the compilation (a few seconds);
+later processes load it in a fraction of a second.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import tempfile
+from pathlib import Path
+from typing import Callable
+
+import numba
+
+_PACKAGE = Path(__file__).resolve().parent
+
+
+def _cache_dir() -> str | None:
+    """A cache folder for this exact source of the package. numba checks a cached kernel
+    against its own file only, not against the kernels it calls in other modules: keyed
+    by every module's source, an edit anywhere compiles afresh rather than running stale
+    code. The package's own folder where it can be written (a venv), else the user's cache,
+    else a temporary folder."""
+    h = hashlib.sha1()
+    for p in sorted(_PACKAGE.glob("*.py")):
+        h.update(p.name.encode())
+        h.update(p.read_bytes())
+    name = f"numba-{h.hexdigest()[:16]}"
+    for base in (_PACKAGE / "__pycache__", Path.home() / ".cache" / "handrecon", Path(tempfile.gettempdir())):
+        d = base / name
+        try:
+            d.mkdir(parents=True, exist_ok=True)
+        except OSError:
+            continue
+        if os.access(d, os.W_OK):
+            return str(d)
+    return None
+
+
+if not numba.config.CACHE_DIR:  # a folder the user chose stands
+    numba.config.CACHE_DIR = _cache_dir() or ""
+
+
+def kernel(fn: Callable) -> Callable:
+    """Compile ``fn`` (nopython, cached, releases the GIL: trackers may run side by side)."""
+    return numba.njit(cache=bool(numba.config.CACHE_DIR), nogil=True, fastmath=False,
+                      error_model="numpy")(fn)
