@@ -1158,7 +1158,8 @@ class StereoMarkerTracker:
 
     rectifier: a :class:`stereo_match.Rectifier`. Segmentation runs on the raw images;
     only centroids are rectified. A marker whose views disagree (rows) for
-    ``max_epipolar_fail`` frames in a row is re-acquired in both views.
+    ``max_epipolar_fail`` frames in a row is re-acquired in the view that lost its size,
+    or in both (:meth:`_disagreeing`).
     """
 
     def __init__(self, model: ColorModel, rectifier, config: TrackerConfig | None = None,
@@ -1219,6 +1220,9 @@ class StereoMarkerTracker:
         has = (np.isfinite(lr).all(1) & np.isfinite(rr).all(1)).tolist()
         lrl, rrl, okl = lr.tolist(), rr.tolist(), ok.tolist()
         for k, n in enumerate(self.names):
+            if okl[k] and self._depth_jumped(n, lrl[k][0] - rrl[k][0]):
+                okl[k] = False
+        for k, n in enumerate(self.names):
             if okl[k] and ol[n].state == "tracked" and orr[n].state == "tracked":
                 prev = self._disp.get(n)
                 d = lrl[k][0] - rrl[k][0]
@@ -1253,8 +1257,8 @@ class StereoMarkerTracker:
             if a.state == "tracked" and b.state == "tracked":
                 self.fail[n] = 0 if okl[k] else self.fail[n] + 1
             if self.fail[n] >= self.max_fail:
-                L.force_lost(n)
-                R.force_lost(n)
+                for V in self._disagreeing(n):
+                    V.force_lost(n)
                 self.fail[n] = 0
             if a.state == "lost" or b.state == "lost":
                 state = "lost"
@@ -1268,6 +1272,42 @@ class StereoMarkerTracker:
             else:
                 out[n] = StereoMarker(a, b, None, None, None, okl[k], state)
         return out
+
+    def _depth_jumped(self, n: str, d: float) -> bool:
+        """Whether the pair's disparity ``d`` (l - r px) is far from where marker ``n``'s
+        streak of pairs left it, moved as the rest of the hand moved in depth since, while
+        one view's blob is off the size the pair held: CAMSHIFT there took a piece of a
+        look-alike on the same row. The row test cannot see that, and the hand's spread of
+        depths (35 %) lets 30 px through; the tolerance here allows a finger's own fast
+        motion in depth (2-3 px a frame) several times over."""
+        prev, size = self._disp.get(n), self._sizes.get(n)
+        if prev is None or size is None or prev[2] < 3 or min(size) <= 0:
+            return False
+        gap = self.left.frame - prev[1]
+        if gap > 10:
+            return False
+        shift = self._hand_shift(n, prev[1]) or 0.0
+        if abs(d - (prev[0] + shift)) <= max(5.0, 0.08 * abs(prev[0])) + gap:
+            return False
+        return any(abs(math.log(max(V.tracks[n].area, 1.0) / sz)) > 0.25
+                   for V, sz in ((self.left, size[0]), (self.right, size[1])))
+
+    def _disagreeing(self, n: str) -> tuple[MultiMarkerTracker, ...]:
+        """The views to re-acquire marker ``n`` in after its pair failed the row test
+        ``max_fail`` frames in a row: the one whose blob is far from the size the pair last
+        held (its recent peak, see ``_sizes``) while the other's keeps it, else both. A view
+        that locked onto a piece of a look-alike shows it in its size; dropping the other,
+        clean view too threw away the one hold the partner-view searches recover it from
+        (over a large object of its colour, its own view has no blob to find)."""
+        L, R = self.left, self.right
+        size = self._sizes.get(n)
+        if size is None or min(size) <= 0:
+            return L, R
+        dev = [abs(math.log(max(V.tracks[n].area, 1.0) / s)) for V, s in ((L, size[0]), (R, size[1]))]
+        for v, (V, P) in enumerate(((L, R), (R, L))):
+            if dev[v] > 0.25 and dev[1 - v] < 0.12 and not P.tracks[n].merged:
+                return (V,)
+        return L, R
 
     def _unconfirmed_lost(self, lost_l: list[str], lost_r: list[str]) -> None:
         """A marker the left view took alone (no partner blob in the right view) that is
@@ -1356,7 +1396,11 @@ class StereoMarkerTracker:
             if both_bad and not look_only and self._recover_both_by_look(n, left, right, last):
                 continue
             if L.frame - last[1] > 1:
-                if not look_only:
+                if look_only:
+                    # A young pair's disparity is no guide (it may have been a wrong lock):
+                    # the look over the depths the rest of the hand allows.
+                    self._recover_by_partner_look(n, left, right)
+                else:
                     self._recover_from_stale(n, left, right, last)
                 continue
             if a.uv is None or b.uv is None or a.state == "lost" or b.state == "lost":
@@ -1467,16 +1511,22 @@ class StereoMarkerTracker:
         self.recovered += 2
         return True
 
-    def _recover_by_partner_look(self, n: str, left: np.ndarray, right: np.ndarray) -> None:
+    def _recover_by_partner_look(self, n: str, left: np.ndarray, right: np.ndarray,
+                                 around: tuple[float, float] | None = None) -> None:
         """A marker one view holds and the other has not paired for a long while (or
         ever): typically, there, it sits inside a large object of its colour, which no
         blob search can take it out of. Its look in the holding view is searched for on
         its epipolar row in the other, over the disparities the rest of the hand allows
-        (the two views see the ball from a few degrees apart: the same look)."""
-        disp = self._disparities()
-        if len(disp) < 2:
-            return
-        dref = _median(disp)
+        (the two views see the ball from a few degrees apart: the same look); ``around``:
+        (disparity, half range) px to search instead (disparities as ``_disparities``)."""
+        if around is None:
+            disp = self._disparities()
+            if len(disp) < 2:
+                return
+            dref = _median(disp)
+            reach = 0.35 * abs(dref)
+        else:
+            dref, reach = around
         for V, P, is_left in ((self.left, self.right, True), (self.right, self.left, False)):
             tv, tp = V.tracks[n], P.tracks[n]
             if tp.state != "tracked" or tp.merged or tv.state == "tracked":
@@ -1489,7 +1539,7 @@ class StereoMarkerTracker:
             to_raw = self.rect.raw_left if is_left else self.rect.raw_right
             guess = to_raw(np.array([[x, prect[1]]]))[0]
             bgr = left if is_left else right
-            found = find_template(bgr, tpl, guess, int(0.35 * abs(dref)) + 2, _MIN_LOOK_SCORE,
+            found = find_template(bgr, tpl, guess, int(reach) + 2, _MIN_LOOK_SCORE,
                                   search_y=int(self.row_tol) + 3)
             if found is None or found[1] < _MIN_LOOK_SCORE:
                 return
@@ -1503,12 +1553,12 @@ class StereoMarkerTracker:
                 self.recovered += 1
             return
 
-    def _recover_from_stale(self, n: str, left: np.ndarray, right: np.ndarray, last) -> None:
+    def _recover_from_stale(self, n: str, left: np.ndarray, right: np.ndarray, last) -> bool:
         """The marker is tracked cleanly in one view but has been predicted or lost in the
         other for a few frames (its look-alike still over it there, or CAMSHIFT lost it
         while both views were disturbed): look for its look on the partner's row at the
         last good disparity, with a tolerance growing with that disparity's age (the hand
-        moves in depth meanwhile)."""
+        moves in depth meanwhile). True when recovered."""
         age = self.left.frame - last[1]
         for V, P, is_left in ((self.left, self.right, True), (self.right, self.left, False)):
             tv, tp = V.tracks[n], P.tracks[n]
@@ -1520,7 +1570,8 @@ class StereoMarkerTracker:
             if uv is not None:
                 V.take(n, uv, tv.area_prev)
                 self.recovered += 1
-            return
+            return uv is not None
+        return False
 
     def _search_on_row(self, V: MultiMarkerTracker, n: str, bgr: np.ndarray, pr: np.ndarray,
                        dl: float, is_left: bool, age: int = 1, need_look: bool = False,

@@ -377,6 +377,66 @@ def test_marker_lost_in_one_view_is_searched_on_its_epipolar_row_only(monkeypatc
     assert y <= ry <= y + h
 
 
+def test_marker_lost_on_a_lookalike_soon_after_its_pair_formed_comes_back_by_its_look() -> None:
+    """As above, but the pair had held only one frame when the left view lost the marker:
+    its disparity is no guide then (it may be a wrong lock), so the marker's look is
+    sought on the partner's row over the depths the rest of the hand allows. Before, the
+    marker stayed lost until that young disparity went stale (30 frames)."""
+    rig, model, frames = _merge_scene()
+    tk = StereoMarkerTracker(model, Rectifier.from_rig(rig))
+    back = None
+    for k, (left, right, truth, _) in enumerate(frames):
+        if k == 13:
+            d, f, _ = tk._disp["index"]
+            tk._disp["index"] = (d, f, 1)  # its pair as if just formed
+            tk.left.force_lost("index")
+        r = tk.update(left, right)["index"]
+        if k > 13 and r.state == "tracked":
+            back = k if back is None else back
+            err = np.linalg.norm(np.subtract(r.left.uv, truth["index"]["left"]["uv_center"]))
+            assert err < 0.6, (k, err)
+    assert back == 14
+
+
+def test_a_pair_failing_its_rows_is_dropped_in_the_view_that_lost_its_size() -> None:
+    """When a marker's views disagree for several frames, the view whose blob is far from
+    the size the pair held (a lock on a piece of a look-alike) is re-acquired; the other,
+    which kept the marker's size, keeps tracking it (it is what the partner-view searches
+    start from). With both views off their size, both are re-acquired."""
+    rig, model, frames = _merge_scene()
+    tk = StereoMarkerTracker(model, Rectifier.from_rig(rig))
+    for left, right, _, _ in frames[:6]:
+        tk.update(left, right)
+    L, R = tk.left.tracks["index"], tk.right.tracks["index"]
+    whole = R.area
+    L.area = 0.6 * whole
+    assert tk._disagreeing("index") == (tk.left,)
+    L.area, R.area = whole, 0.6 * whole
+    assert tk._disagreeing("index") == (tk.right,)
+    L.area = 0.6 * whole
+    assert tk._disagreeing("index") == (tk.left, tk.right)
+    L.area = R.area = whole
+    assert tk._disagreeing("index") == (tk.left, tk.right)  # neither stands out: both
+
+
+def test_a_pair_whose_depth_jumped_while_one_view_lost_its_size_is_not_a_fix() -> None:
+    """A lock on a piece of a look-alike on the marker's row passes the row test; its
+    disparity, 30 px from where the marker's pairs left it, and the blob's lost size
+    give it away. The same jump with both views at their size (the hand itself moved)
+    and a finger's own motion in depth are not refused."""
+    rig, model, frames = _merge_scene()
+    tk = StereoMarkerTracker(model, Rectifier.from_rig(rig))
+    for left, right, _, _ in frames[:6]:
+        tk.update(left, right)
+    d = tk._disp["index"][0]
+    L = tk.left.tracks["index"]
+    whole = L.area
+    assert not tk._depth_jumped("index", d + 30.0)  # both views whole
+    L.area = 0.6 * whole
+    assert tk._depth_jumped("index", d + 30.0) and tk._depth_jumped("index", d - 30.0)
+    assert not tk._depth_jumped("index", d + 4.0)
+
+
 def test_marker_inside_a_large_object_of_its_colour_is_tracked_by_its_look() -> None:
     """A cluttered, moving take in which the thumb marker sits inside a large object of
     its own colour in the right view from the first frame (no blob search can take it
