@@ -93,17 +93,35 @@ def sample_marker(bgr: np.ndarray, name: str, x: float, y: float, radius: int = 
     return refine_second_bin(m, cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV))
 
 
+# The spill side's bin is refused when it admits more clutter than the marker's own bin
+# does (it would more than double what the gate lets through besides the marker).
+_SPILL_CLUTTER = 1.0
+
+
 def refine_second_bin(m: MarkerColor, hsv: np.ndarray) -> MarkerColor:
     """When (nearly, > 90 %) all the marker's samples fall in its top bin, the "second bin"
-    is a free choice: take the neighbour that admits fewer clutter pixels of the frame
-    (saturated and bright enough for this marker). ``hsv``: (H, W, 3) HSV of the frame."""
+    is a free choice: the neighbour its own samples spill into (its shading and highlight
+    move its hue that way) when they spill into one only and that bin admits no more
+    clutter pixels of the frame (saturated and bright enough for this marker) than its top
+    bin does; else the neighbour that admits fewer. ``hsv``: (H, W, 3) HSV of the frame.
+
+    The marker's own side first: on the other, its edge pixels mixed with the skin or
+    background beside it pass the gate on one side of the ball only, which moves its
+    centre (a yellow ring marker took the bin towards skin: ring 3.3 mm, 0.8 mm with
+    the bin of its own spill)."""
     top = m.selected_bins[0]
     if len(m.selected_bins) < 2 or m.hue_bins[m.selected_bins[1]] > 0.1 * m.hue_bins[top]:
         return m
-    ok = (hsv[:, :, 1] >= m.sat_range[0]) & (hsv[:, :, 1] <= m.sat_range[1]) & (hsv[:, :, 2] >= m.val_min)
-    bins = hue_bin(hsv[:, :, 0][ok])
-    counts = np.bincount(bins, minlength=N_BINS)
     lo, hi = (top - 1) % N_BINS, (top + 1) % N_BINS
+    ok = (hsv[:, :, 1] >= m.sat_range[0]) & (hsv[:, :, 1] <= m.sat_range[1]) & (hsv[:, :, 2] >= m.val_min)
+    counts = np.bincount(hue_bin(hsv[:, :, 0][ok]), minlength=N_BINS)
+    own_lo, own_hi = m.hue_bins[lo], m.hue_bins[hi]
+    if (own_lo > 0) != (own_hi > 0):
+        spill, other = (lo, hi) if own_lo > 0 else (hi, lo)
+        if counts[spill] <= _SPILL_CLUTTER * counts[top]:
+            m.selected_bins = [top, spill]
+            m._lut = None
+            return m
     m.selected_bins = [top, lo if counts[lo] < counts[hi] else hi]
     m._lut = None
     return m

@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from handrecon.autotune import TuneError, auto_markers, model_from_picks, name_by_geometry
+from handrecon.autotune import TuneError, auto_markers, model_from_picks, name_by_geometry, refine_second_bin
+from handrecon.colors import MarkerColor
 from handrecon.rig import StereoRig
 from handrecon.synth_scene import FINGERS, BackgroundSpec, SequenceSpec, render_sequence
 from handrecon.track import evaluate_tracking
@@ -332,3 +333,30 @@ def test_layout_fit_predicts_a_missing_marker() -> None:
     Q = {n: M @ p for n, p in P.items()}
     fit, res = fit_layout({n: Q[n] for n in FINGERS if n != "little"})
     assert res < 0.1 and np.linalg.norm(fit["little"] - Q["little"]) < 0.1 * L
+
+
+def _frame_with_hues(counts: dict[int, int]) -> np.ndarray:
+    """(H, W, 3) HSV frame: ``counts[h]`` saturated, bright pixels of OpenCV hue h, the rest dark."""
+    n = sum(counts.values())
+    hsv = np.zeros((1, n + 10, 3), np.uint8)
+    hsv[0, :, 2] = 10  # too dark for any gate
+    x = 0
+    for h, c in counts.items():
+        hsv[0, x:x + c] = (h, 200, 200)
+        x += c
+    return hsv
+
+
+@pytest.mark.parametrize("spill_clutter, spill_own, expected", [
+    (100, 12, [3, 4]),  # its own hue spills up: that bin, though the other admits less clutter
+    (600, 12, [3, 2]),  # that bin admits more clutter than its own bin: the one that admits less
+    (100, 0, [3, 2]),   # no spill: the bin that admits less clutter
+])
+def test_second_bin_follows_the_markers_own_spill_unless_it_admits_more_clutter(spill_clutter, spill_own, expected):
+    """A yellow marker (bin 3) whose shading spills its hue into bin 4; bin 2 lies towards
+    skin, where its edge pixels mixed with the finger pass on one side of the ball only."""
+    hist = [0.0] * 16
+    hist[3], hist[4] = 200.0, float(spill_own)
+    m = MarkerColor("ring", hist, [3, 4], (120, 255), val_min=40)
+    hsv = _frame_with_hues({40: 400, 28: 50, 50: spill_clutter})  # bins 3, 2, 4
+    assert refine_second_bin(m, hsv).selected_bins == expected
