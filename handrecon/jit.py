@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import hashlib
 import os
+import shutil
 import tempfile
+import time
 from pathlib import Path
 from typing import Callable
 
@@ -39,8 +41,28 @@ def _cache_dir() -> str | None:
         except OSError:
             continue
         if os.access(d, os.W_OK):
+            _prune(base, keep=d)
             return str(d)
     return None
+
+
+def _prune(base: Path, keep: Path) -> None:
+    """Drop the caches of earlier sources (1-2 MB each) not used for a day: another
+    process of another version may still be using a recent one."""
+    day_ago = time.time() - 86400
+    for old in base.glob("numba-*"):
+        try:
+            if old != keep and old.stat().st_mtime < day_ago:
+                shutil.rmtree(old, ignore_errors=True)
+        except OSError:
+            pass
+
+
+def compiled_before() -> bool:
+    """Whether the kernels of this source are in the cache already (else the first run
+    compiles them: several seconds)."""
+    d = numba.config.CACHE_DIR
+    return bool(d) and any(Path(d).rglob("*.nbi"))
 
 
 if not numba.config.CACHE_DIR:  # a folder the user chose stands

@@ -20,7 +20,7 @@ from .hand_model import HandModel
 from .hand_solver import HandPose, HandSolver
 from .reproject import reproject
 from .stereo_match import Rectifier
-from .track import StereoMarker, StereoMarkerTracker, TrackerConfig
+from .track import StereoMarker, StereoMarkerTracker, TrackerConfig, warm_up
 
 STAGES = ("markers", "3d", "ik")
 
@@ -90,6 +90,7 @@ class Pipeline:
         self.R1 = np.asarray(calib.R1, float)
         self._last_xyz: dict[str, np.ndarray] = {}
         self._last_markers: dict[str, MarkerResult] = {}
+        warm_up()  # the compiled kernels, before the first frame rather than during it
 
     def process(self, pair: StereoFrame, t: float) -> FrameResult:
         timings: dict[str, float] = {}

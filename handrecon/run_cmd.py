@@ -16,6 +16,7 @@ from .calib_io import load_calibration
 from .colors import load_colors
 from .errors import EndOfStream, HandreconError, SourceError
 from .hand_model import load_hand_model
+from .jit import compiled_before
 from .pipeline import FrameResult, Pipeline, marker_bgr
 from .points_file import PointsWriter, frame_record
 from .progress import Progress
@@ -132,6 +133,8 @@ def run_loop(left: str, right: str, calib: Path, colors: Path, hand: Path,
     try:
         calibration = load_calibration(calib)
         calibration.check_size(stereo.left.size, f"the left source {stereo.left.name}")
+        if not compiled_before():
+            print("compiling the tracking kernels (the first run of this version only, ~10 s)", file=sys.stderr)
         pipeline = Pipeline(calibration, colour_model, hand_model)
         colors_bgr = marker_bgr(colour_model)
         fps_in = stereo.left.fps or 30.0

@@ -44,7 +44,7 @@ import cv2
 import numpy as np
 
 from .blob_moments import saturation_sum, weighted_moments
-from .colors import ColorModel
+from .colors import ColorModel, MarkerColor
 from .marker_centre import fit_circle
 from .marker_limb import limb_centres
 from .marker_template import Template, cut_template, find_template
@@ -1875,6 +1875,29 @@ class StereoMarkerTracker:
 # --------------------------------------------------------------------------- benchmark
 
 
+def warm_up() -> None:
+    """Compile, or load from numba's cache, every compiled kernel tracking runs
+    (:mod:`handrecon.jit`), on a tiny scene with the array types and layouts tracking
+    passes, so that the first frames of a run do not pay for it (several seconds the
+    first time on a machine, ~0.2 s after)."""
+    bgr = np.full((48, 96, 3), (40, 60, 50), np.uint8)
+    for cx in (24, 72):
+        cv2.circle(bgr, (cx, 24), 9, (30, 200, 220), -1)  # a yellow ball in each window
+    boxes = hsv_boxes(MarkerColor("w", [0.0] * 16, [2, 3], (100, 255), 40))
+    for views, k in (([bgr], 0), ([bgr, bgr], 5)):
+        gated = gate_windows([(v, [(0, boxes, (2, 2, 46, 46), k), (1, boxes, (50, 2, 94, 46), 0)])
+                              for v in views], 2)
+    g = gated[0][0]
+    blob = np.ascontiguousarray(g.clean)
+    limb_centres(g.tile, [((g.col, 0, g.col + blob.shape[1], blob.shape[0]), blob, (g.col, 0), (22.0, 22.0))])
+    sat = g.hsv[:, :, 1]
+    lut = np.arange(256, dtype=np.uint8)
+    for b in (blob, g.clean[:, :]):  # a blob is a crop of the mask, or a fresh array
+        saturation_sum(b, sat)
+        weighted_moments(b, sat, lut)
+    forward_neighbour_filter(blob, 3)
+
+
 def bench_markers(frames: int = 60, width: int = 640, height: int = 480, seed: int = 0,
                   palette: str = "classic", repeats: int = 3, threads: int = 1) -> dict:
     """Time segmentation + tracking of both views per frame pair, after the first frame.
@@ -1895,6 +1918,7 @@ def bench_markers(frames: int = 60, width: int = 640, height: int = 480, seed: i
                                BackgroundSpec(seed=seed + 1)))
     model = model_from_picks(seq[0][1], {f: seq[0][3][f]["left"]["uv"] for f in FINGERS})
     rect = Rectifier.from_rig(rig)
+    warm_up()
     old = cv2.getNumThreads()
     cv2.setNumThreads(threads)
     try:

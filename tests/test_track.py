@@ -768,3 +768,21 @@ def test_a_finger_moving_fast_in_depth_past_a_moving_lookalike_stays_tracked() -
     assert r["tracked_fraction"] >= 0.98
     assert r["wrong_fraction"] <= 0.01
     assert r["median_error_px"] < 0.3
+
+
+def test_warm_up_leaves_tracking_as_it_was() -> None:
+    """Loading the compiled kernels ahead of a run changes no result: a take tracks the
+    same with and without it."""
+    from handrecon.track import warm_up
+
+    rig, frames = _sequence(3, "classic", 320, 6)
+    model = model_from_picks(frames[0][1], {f: frames[0][3][f]["left"]["uv"] for f in FINGERS})
+    runs = []
+    for warm in (False, True):
+        if warm:
+            warm_up()
+        tk = StereoMarkerTracker(model, Rectifier.from_rig(rig))
+        runs.append([{n: (m.state, m.left.uv and tuple(m.left.uv)) for n, m in tk.update(l, r).items()}
+                     for _, l, r, _, _ in frames])
+    assert runs[0] == runs[1]
+    assert sum(m[0] == "tracked" for m in runs[1][-1].values()) == 5
