@@ -1280,8 +1280,8 @@ class StereoMarkerTracker:
         look-alike on the same row. The row test cannot see that, and the hand's spread of
         depths (35 %) lets 30 px through; the tolerance here allows a finger's own fast
         motion in depth (2-3 px a frame) several times over."""
-        prev, size = self._disp.get(n), self._sizes.get(n)
-        if prev is None or size is None or prev[2] < 3 or min(size) <= 0:
+        prev, dev = self._disp.get(n), self._size_change(n)
+        if prev is None or dev is None or prev[2] < 3:
             return False
         gap = self.left.frame - prev[1]
         if gap > 10:
@@ -1289,21 +1289,28 @@ class StereoMarkerTracker:
         shift = self._hand_shift(n, prev[1]) or 0.0
         if abs(d - (prev[0] + shift)) <= max(5.0, 0.08 * abs(prev[0])) + gap:
             return False
-        return any(abs(math.log(max(V.tracks[n].area, 1.0) / sz)) > 0.25
-                   for V, sz in ((self.left, size[0]), (self.right, size[1])))
+        return max(dev) > 0.25
+
+    def _size_change(self, n: str) -> tuple[float, float] | None:
+        """|log| of each view's blob area over the size marker ``n``'s pair held (its recent
+        peak, see ``_sizes``): (left, right), or None before the pair held."""
+        size = self._sizes.get(n)
+        if size is None or min(size) <= 0:
+            return None
+        return (abs(math.log(max(self.left.tracks[n].area, 1.0) / size[0])),
+                abs(math.log(max(self.right.tracks[n].area, 1.0) / size[1])))
 
     def _disagreeing(self, n: str) -> tuple[MultiMarkerTracker, ...]:
         """The views to re-acquire marker ``n`` in after its pair failed the row test
         ``max_fail`` frames in a row: the one whose blob is far from the size the pair last
-        held (its recent peak, see ``_sizes``) while the other's keeps it, else both. A view
+        held (:meth:`_size_change`) while the other's keeps it, else both. A view
         that locked onto a piece of a look-alike shows it in its size; dropping the other,
         clean view too threw away the one hold the partner-view searches recover it from
         (over a large object of its colour, its own view has no blob to find)."""
         L, R = self.left, self.right
-        size = self._sizes.get(n)
-        if size is None or min(size) <= 0:
+        dev = self._size_change(n)
+        if dev is None:
             return L, R
-        dev = [abs(math.log(max(V.tracks[n].area, 1.0) / s)) for V, s in ((L, size[0]), (R, size[1]))]
         for v, (V, P) in enumerate(((L, R), (R, L))):
             if dev[v] > 0.25 and dev[1 - v] < 0.12 and not P.tracks[n].merged:
                 return (V,)
@@ -1511,22 +1518,16 @@ class StereoMarkerTracker:
         self.recovered += 2
         return True
 
-    def _recover_by_partner_look(self, n: str, left: np.ndarray, right: np.ndarray,
-                                 around: tuple[float, float] | None = None) -> None:
+    def _recover_by_partner_look(self, n: str, left: np.ndarray, right: np.ndarray) -> None:
         """A marker one view holds and the other has not paired for a long while (or
         ever): typically, there, it sits inside a large object of its colour, which no
         blob search can take it out of. Its look in the holding view is searched for on
         its epipolar row in the other, over the disparities the rest of the hand allows
-        (the two views see the ball from a few degrees apart: the same look); ``around``:
-        (disparity, half range) px to search instead (disparities as ``_disparities``)."""
-        if around is None:
-            disp = self._disparities()
-            if len(disp) < 2:
-                return
-            dref = _median(disp)
-            reach = 0.35 * abs(dref)
-        else:
-            dref, reach = around
+        (the two views see the ball from a few degrees apart: the same look)."""
+        disp = self._disparities()
+        if len(disp) < 2:
+            return
+        dref = _median(disp)
         for V, P, is_left in ((self.left, self.right, True), (self.right, self.left, False)):
             tv, tp = V.tracks[n], P.tracks[n]
             if tp.state != "tracked" or tp.merged or tv.state == "tracked":
@@ -1539,7 +1540,7 @@ class StereoMarkerTracker:
             to_raw = self.rect.raw_left if is_left else self.rect.raw_right
             guess = to_raw(np.array([[x, prect[1]]]))[0]
             bgr = left if is_left else right
-            found = find_template(bgr, tpl, guess, int(reach) + 2, _MIN_LOOK_SCORE,
+            found = find_template(bgr, tpl, guess, int(0.35 * abs(dref)) + 2, _MIN_LOOK_SCORE,
                                   search_y=int(self.row_tol) + 3)
             if found is None or found[1] < _MIN_LOOK_SCORE:
                 return
@@ -1553,12 +1554,12 @@ class StereoMarkerTracker:
                 self.recovered += 1
             return
 
-    def _recover_from_stale(self, n: str, left: np.ndarray, right: np.ndarray, last) -> bool:
+    def _recover_from_stale(self, n: str, left: np.ndarray, right: np.ndarray, last) -> None:
         """The marker is tracked cleanly in one view but has been predicted or lost in the
         other for a few frames (its look-alike still over it there, or CAMSHIFT lost it
         while both views were disturbed): look for its look on the partner's row at the
         last good disparity, with a tolerance growing with that disparity's age (the hand
-        moves in depth meanwhile). True when recovered."""
+        moves in depth meanwhile)."""
         age = self.left.frame - last[1]
         for V, P, is_left in ((self.left, self.right, True), (self.right, self.left, False)):
             tv, tp = V.tracks[n], P.tracks[n]
@@ -1570,8 +1571,7 @@ class StereoMarkerTracker:
             if uv is not None:
                 V.take(n, uv, tv.area_prev)
                 self.recovered += 1
-            return uv is not None
-        return False
+            return
 
     def _search_on_row(self, V: MultiMarkerTracker, n: str, bgr: np.ndarray, pr: np.ndarray,
                        dl: float, is_left: bool, age: int = 1, need_look: bool = False,
