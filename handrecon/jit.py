@@ -58,11 +58,11 @@ def _prune(base: Path, keep: Path) -> None:
             pass
 
 
-def compiled_before() -> bool:
-    """Whether the kernels of this source are in the cache already (else the first run
-    compiles them: several seconds)."""
+def compiled_before(*modules: str) -> bool:
+    """Whether kernels of each of these modules (names in the package) of this source are
+    in the cache already (else their first use compiles them: several seconds)."""
     d = numba.config.CACHE_DIR
-    return bool(d) and any(Path(d).rglob("*.nbi"))
+    return bool(d) and all(any(Path(d).rglob(f"{m}.*.nbi")) for m in modules)
 
 
 if not numba.config.CACHE_DIR:  # a folder the user chose stands

@@ -133,7 +133,7 @@ def run_loop(left: str, right: str, calib: Path, colors: Path, hand: Path,
     try:
         calibration = load_calibration(calib)
         calibration.check_size(stereo.left.size, f"the left source {stereo.left.name}")
-        if not compiled_before():
+        if not compiled_before("window_gate", "marker_limb", "blob_moments"):
             print("compiling the tracking kernels (the first run of this version only, ~10 s)", file=sys.stderr)
         pipeline = Pipeline(calibration, colour_model, hand_model)
         colors_bgr = marker_bgr(colour_model)
