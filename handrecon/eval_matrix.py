@@ -1,8 +1,9 @@
 """Evaluation matrix: render scenario variants, run the user's pipeline on each, diagnose.
 
 Each :class:`Scenario` is a ``SessionSpec`` plus overrides of ``StereoRig.make``. For every
-scenario :func:`run_scenario` renders the session (reused when the same spec is already
-on disk), then runs exactly what a user runs, through ``handrecon.cli.main``:
+scenario :func:`run_scenario` renders the session (reused when the same spec, rendered by
+the same rendering code, is already on disk), then runs exactly what a user runs, through
+``handrecon.cli.main``:
 ``calibrate`` -> ``tune-colors --auto`` -> ``run --no-render``, and measures against the
 truth (``rig.yaml``, ``truth.jsonl``):
 
@@ -23,6 +24,7 @@ All figures are plain dicts (JSON-able) so the script can tabulate and store the
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import io
 import json
 import math
@@ -76,7 +78,23 @@ class Scenario:
         return rig
 
     def stamp(self) -> str:
-        return json.dumps({"spec": asdict(self.spec), "rig": self.rig_kwargs()}, sort_keys=True, default=str)
+        return json.dumps({"spec": asdict(self.spec), "rig": self.rig_kwargs(), "renderer": renderer_version()},
+                          sort_keys=True, default=str)
+
+
+# The modules whose code decides what a rendered session holds: a render is reused only
+# while they are unchanged too (a spec alone let a matrix score renders of older code).
+_RENDERER = ("synth_session", "synth_scene", "rig", "rig_board_effects", "video_sink", "hand_model",
+             "hand_solver", "finger_ik", "thumb_ik", "board_detect")
+
+
+def renderer_version(package: Path | None = None) -> str:
+    """A hash of the rendering modules' source (in ``package``, by default this one's)."""
+    package = Path(__file__).parent if package is None else package
+    h = hashlib.sha1()
+    for m in _RENDERER:
+        h.update((package / f"{m}.py").read_bytes())
+    return h.hexdigest()[:16]
 
 
 def scenarios(quick: bool = False) -> list[Scenario]:

@@ -4,8 +4,8 @@
     /work/venv/bin/python scripts/eval_matrix.py --out eval_out --quick    # 3 scenarios
     /work/venv/bin/python scripts/eval_matrix.py --out eval_out --only warm,dim
 
-Each scenario is rendered once into ``OUT/<name>/session`` (reused while its spec is
-unchanged), then calibrate -> tune-colors --auto -> run --no-render through
+Each scenario is rendered once into ``OUT/<name>/session`` (reused while its spec and the
+rendering code are unchanged), then calibrate -> tune-colors --auto -> run --no-render through
 ``handrecon.cli.main``; results go to ``OUT/<name>/result.json``, the table to
 ``OUT/matrix.md`` and a diagnosis of every missed goal (with evidence crops in
 ``OUT/<name>/evidence``) to ``OUT/diagnosis.md``. ``--table-only`` re-prints from the

@@ -69,3 +69,23 @@ def test_ranges_and_quick_subset():
     names = [s.name for s in scenarios(quick=True)]
     assert len(names) == 3 and "default" in names
     assert len({s.name for s in scenarios()}) == len(scenarios())  # folders must not collide
+
+
+def test_a_render_is_reused_only_by_the_rendering_code_that_made_it(tmp_path):
+    """The reuse stamp holds the rendering modules' source hash: an edit to any of them
+    renders the scenario again, instead of scoring a session an older renderer made."""
+    import shutil
+    from pathlib import Path
+
+    import handrecon
+    from handrecon.eval_matrix import _RENDERER, renderer_version, scenarios
+
+    pkg = Path(handrecon.__file__).parent
+    for m in _RENDERER:
+        shutil.copy(pkg / f"{m}.py", tmp_path / f"{m}.py")
+    before = renderer_version(tmp_path)
+    assert before == renderer_version()
+    with open(tmp_path / "synth_scene.py", "a") as f:
+        f.write("\n# a change\n")
+    assert renderer_version(tmp_path) != before
+    assert renderer_version() in scenarios(quick=True)[0].stamp()
