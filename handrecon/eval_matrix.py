@@ -24,7 +24,6 @@ All figures are plain dicts (JSON-able) so the script can tabulate and store the
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import io
 import json
 import math
@@ -38,7 +37,7 @@ import yaml
 
 from . import FINGERS
 from .synth_scene import PALETTES, BackgroundSpec
-from .synth_session import SessionSpec, load_truth
+from .synth_session import SessionSpec, load_truth, renderer_version
 
 # A tracked marker farther than this from its true rectified centroid (left view, px) is
 # on something else (a look-alike, the wrong marker, a merged blob).
@@ -80,21 +79,6 @@ class Scenario:
     def stamp(self) -> str:
         return json.dumps({"spec": asdict(self.spec), "rig": self.rig_kwargs(), "renderer": renderer_version()},
                           sort_keys=True, default=str)
-
-
-# The modules whose code decides what a rendered session holds: a render is reused only
-# while they are unchanged too (a spec alone let a matrix score renders of older code).
-_RENDERER = ("synth_session", "synth_scene", "rig", "rig_board_effects", "video_sink", "hand_model",
-             "hand_solver", "finger_ik", "thumb_ik", "board_detect")
-
-
-def renderer_version(package: Path | None = None) -> str:
-    """A hash of the rendering modules' source (in ``package``, by default this one's)."""
-    package = Path(__file__).parent if package is None else package
-    h = hashlib.sha1()
-    for m in _RENDERER:
-        h.update((package / f"{m}.py").read_bytes())
-    return h.hexdigest()[:16]
 
 
 def scenarios(quick: bool = False) -> list[Scenario]:

@@ -16,6 +16,7 @@ The palm stays fixed after the start pose, as the thesis assumes.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 from dataclasses import asdict, dataclass, field
@@ -144,11 +145,27 @@ def write_session(out_dir: str | Path, spec: SessionSpec | None = None, rig: Ste
             "hand": out / "hand.yaml", "truth": out / "truth.jsonl", "rig": out / "rig.yaml"}
 
 
+# The modules whose code decides what a rendered session holds: a render is reused only
+# while they are unchanged too (a spec alone let a matrix score renders of older code).
+_RENDERER = ("synth_session", "synth_scene", "rig", "rig_board_effects", "video_sink", "hand_model",
+             "hand_solver", "finger_ik", "thumb_ik", "board_detect")
+
+
+def renderer_version(package: Path | None = None) -> str:
+    """A hash of the rendering modules' source (in ``package``, by default this one's)."""
+    package = Path(__file__).parent if package is None else package
+    h = hashlib.sha1()
+    for m in _RENDERER:
+        h.update((package / f"{m}.py").read_bytes())
+    return h.hexdigest()[:16]
+
+
 def ensure_session(folder: str | Path, spec: SessionSpec) -> Path:
-    """Render ``spec`` into ``folder`` with progress bars, unless that exact session is there."""
+    """Render ``spec`` into ``folder`` with progress bars, unless that exact session, made
+    by this rendering code (:func:`renderer_version`), is there."""
     folder = Path(folder)
     stamp = folder / "spec.json"
-    wanted = json.dumps(asdict(spec), sort_keys=True, default=str)
+    wanted = json.dumps({"spec": asdict(spec), "renderer": renderer_version()}, sort_keys=True, default=str)
     if stamp.is_file() and stamp.read_text() == wanted and (folder / "truth.jsonl").is_file():
         print(f"reusing the synthetic session in {folder}")
         return folder

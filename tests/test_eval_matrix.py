@@ -78,7 +78,8 @@ def test_a_render_is_reused_only_by_the_rendering_code_that_made_it(tmp_path):
     from pathlib import Path
 
     import handrecon
-    from handrecon.eval_matrix import _RENDERER, renderer_version, scenarios
+    from handrecon.eval_matrix import scenarios
+    from handrecon.synth_session import _RENDERER, renderer_version
 
     pkg = Path(handrecon.__file__).parent
     for m in _RENDERER:
