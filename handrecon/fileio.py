@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import os
 import tempfile
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Iterable, Iterator
 
 import yaml
 
@@ -65,3 +66,13 @@ def load_yaml_mapping(path: str | os.PathLike, what: str) -> dict[str, Any]:
     if not isinstance(data, dict):
         raise ConfigError(f"{what} file {p} must hold a mapping, found {type(data).__name__}")
     return data
+
+
+def source_hash(files: Iterable[Path]) -> str:
+    """16 hex digits identifying these source files' names and contents, in this order
+    (what a cache made from them is keyed by)."""
+    h = hashlib.sha1()
+    for p in files:
+        h.update(p.name.encode())
+        h.update(p.read_bytes())
+    return h.hexdigest()[:16]

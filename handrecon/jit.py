@@ -10,7 +10,6 @@ later processes load it in a fraction of a second.
 
 from __future__ import annotations
 
-import hashlib
 import os
 import shutil
 import tempfile
@@ -19,6 +18,8 @@ from pathlib import Path
 from typing import Callable
 
 import numba
+
+from .fileio import source_hash
 
 _PACKAGE = Path(__file__).resolve().parent
 
@@ -29,11 +30,7 @@ def _cache_dir() -> str | None:
     by every module's source, an edit anywhere compiles afresh rather than running stale
     code. The package's own folder where it can be written (a venv), else the user's cache,
     else a temporary folder."""
-    h = hashlib.sha1()
-    for p in sorted(_PACKAGE.glob("*.py")):
-        h.update(p.name.encode())
-        h.update(p.read_bytes())
-    name = f"numba-{h.hexdigest()[:16]}"
+    name = f"numba-{source_hash(sorted(_PACKAGE.glob('*.py')))}"
     for base in (_PACKAGE / "__pycache__", Path.home() / ".cache" / "handrecon", Path(tempfile.gettempdir())):
         d = base / name
         try:

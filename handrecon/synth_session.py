@@ -16,7 +16,6 @@ The palm stays fixed after the start pose, as the thesis assumes.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 from dataclasses import asdict, dataclass, field
@@ -27,7 +26,7 @@ import numpy as np
 import yaml
 
 from . import FINGERS
-from .fileio import write_text_atomic
+from .fileio import source_hash, write_text_atomic
 from .finger_ik import coupled_angles
 from .hand_model import HandModel, default_hand_model
 from .hand_solver import pose_hand
@@ -154,10 +153,7 @@ _RENDERER = ("synth_session", "synth_scene", "rig", "rig_board_effects", "video_
 def renderer_version(package: Path | None = None) -> str:
     """A hash of the rendering modules' source (in ``package``, by default this one's)."""
     package = Path(__file__).parent if package is None else package
-    h = hashlib.sha1()
-    for m in _RENDERER:
-        h.update((package / f"{m}.py").read_bytes())
-    return h.hexdigest()[:16]
+    return source_hash(package / f"{m}.py" for m in _RENDERER)
 
 
 def ensure_session(folder: str | Path, spec: SessionSpec) -> Path:

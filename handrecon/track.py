@@ -89,7 +89,7 @@ class TrackerConfig:
     max_candidates: int = 3
     open_spurs: bool = True  # cut thin same-coloured stripes off a marker blob
     # Each centre refined on the ball's limb by colour unmixing (see marker_limb): per-view
-    # error against the ball's centre 0.46 -> 0.18 px median, for ~0.35-0.45 ms a pair.
+    # error against the ball's centre 0.46 -> 0.18 px median, for ~0.13-0.16 ms a pair.
     limb_centre: bool = True
     # Missing from both views for longer than this many frames: searched for on every
     # other frame only (see StereoMarkerTracker._searches_due); None: every frame.
@@ -412,7 +412,7 @@ class MultiMarkerTracker:
         else:
             px, py = start[0] - x0, start[1] - y0
         t_area = t.area
-        rad = max(2.0, math.sqrt(max(t_area, 1.0) / math.pi))  # t.radius, once
+        rad = t.radius
         r = rad * 1.6 + 1
         wx0, wy0 = max(int(px - r), 0), max(int(py - r), 0)
         wx1, wy1 = min(int(px + r) + 2, w), min(int(py + r) + 2, h)
@@ -1280,8 +1280,8 @@ class StereoMarkerTracker:
         look-alike on the same row. The row test cannot see that, and the hand's spread of
         depths (35 %) lets 30 px through; the tolerance here allows a finger's own fast
         motion in depth (2-3 px a frame) several times over."""
-        prev, dev = self._disp.get(n), self._size_change(n)
-        if prev is None or dev is None or prev[2] < 3:
+        prev = self._disp.get(n)
+        if prev is None or prev[2] < 3:
             return False
         gap = self.left.frame - prev[1]
         if gap > 10:
@@ -1289,7 +1289,8 @@ class StereoMarkerTracker:
         shift = self._hand_shift(n, prev[1]) or 0.0
         if abs(d - (prev[0] + shift)) <= max(5.0, 0.08 * abs(prev[0])) + gap:
             return False
-        return max(dev) > 0.25
+        dev = self._size_change(n)  # (per pair every frame: the cheap tests first)
+        return dev is not None and max(dev) > 0.25
 
     def _size_change(self, n: str) -> tuple[float, float] | None:
         """|log| of each view's blob area over the size marker ``n``'s pair held (its recent
