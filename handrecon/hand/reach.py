@@ -69,27 +69,20 @@ class HandReach:
         object.__setattr__(self, "_ax", tuple(tuple(float(c) for c in col) for col in np.asarray(self.axes, float).T))
 
     def excess(self, finger: str, X) -> float:
-        """mm by which point ``X`` (3,) (left camera frame) lies outside ``finger``'s
-        reachable set (0 inside; compare with :meth:`allowance`)."""
+        """mm by which point ``X`` (3,) (left camera frame; an array or three floats) lies
+        outside ``finger``'s reachable set (0 inside; compare with :meth:`allowance`)."""
         if finger in self.fixed:
             return float(np.linalg.norm(np.asarray(X, float) - self.fixed[finger]))
         u = self.model.phalanx_mm[finger]
         bx, by, bz = self._b[finger]
-        px, py, pz = (float(c) for c in X)
+        px, py, pz = X.tolist() if isinstance(X, np.ndarray) else X
         dx, dy, dz = px - bx, py - by, pz - bz
         (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = self._ax
         x, y, z = a0 * dx + a1 * dy + a2 * dz, b0 * dx + b1 * dy + b2 * dz, c0 * dx + c1 * dy + c2 * dz
         if finger == "thumb":
             d = math.sqrt(x * x + y * y + z * z)
             return max(0.0, d - 3.0 * u, u - d)
-        # In-plane (a, b) = (z_H, y_H) in phalanx units; the plane's normal is x_H.
-        a, b = z / u, y / u
-        ca, cb, _ = clamp_to_solution_space(a, b)
-        in_plane = u * math.hypot(a - ca, b - cb)
-        # Both margins are allowances of their own: off-plane distance is judged against
-        # the plane margin, in-plane distance against the reach margin.
-        off = max(0.0, abs(x) - self.config.plane_mm)
-        return math.hypot(in_plane, off * self.config.margin_mm / max(self.config.plane_mm, 1e-9))
+        return _off_plane(_in_plane(u, y, z), x, self.config)
 
     @property
     def allowance(self) -> float:
@@ -111,6 +104,23 @@ class HandReach:
         return self.bases[finger] + P @ self.axes.T
 
 
+def _in_plane(u: float, y: float, z: float) -> float:
+    """mm from a finger's tip at H coordinates (., y, z) relative to its base to the
+    finger's solution space (thesis Fig. 3.7) in its plane: in-plane (a, b) = (z_H, y_H)
+    in phalanx units (the plane's normal is x_H)."""
+    a, b = z / u, y / u
+    ca, cb, _ = clamp_to_solution_space(a, b)
+    return u * math.hypot(a - ca, b - cb)
+
+
+def _off_plane(in_plane: float, x: float, config: ReachConfig) -> float:
+    """A finger's excess from its in-plane distance and its H x (off its plane)."""
+    # Both margins are allowances of their own: off-plane distance is judged against
+    # the plane margin, in-plane distance against the reach margin.
+    off = max(0.0, abs(x) - config.plane_mm)
+    return math.hypot(in_plane, off * config.margin_mm / max(config.plane_mm, 1e-9))
+
+
 @lru_cache(maxsize=64)
 def _region_in_h(u: float, thumb: bool, allowance: float, config: ReachConfig, n: int = 9) -> np.ndarray:
     """(K, 3) mm in H relative to the base: a grid over the box holding the reachable set
@@ -118,18 +128,21 @@ def _region_in_h(u: float, thumb: bool, allowance: float, config: ReachConfig, n
     set is fixed in the hand frame, so one grid serves every frame and pose."""
     reach = 3.0 * u + allowance
     g = np.linspace(-1.0, 1.0, n)
-    ref = HandReach(_unit_model(u), {"thumb": np.zeros(3), "index": np.zeros(3)}, np.eye(3), config,
-                    allowance - config.margin_mm)
-    name = "thumb" if thumb else "index"
     if thumb:
         xs = ys = zs = reach * g
     else:
         xs = (config.plane_mm + allowance) * np.array([-1.0, 0.0, 1.0])
         ys = zs = reach * g
     P = np.stack(np.meshgrid(xs, ys, zs, indexing="ij"), -1).reshape(-1, 3)
-    keep = np.array([ref.excess(name, p) <= allowance for p in P])
+    # The tests of HandReach.excess in the hand frame (base at 0, identity axes), on the
+    # grid at once: the grid changes with the allowance, that is with the palm's
+    # uncertainty, so most frames of a moving hand make it anew.
+    x, y, z = P[:, 0], P[:, 1], P[:, 2]
+    if thumb:
+        d = np.sqrt(x * x + y * y + z * z)
+        keep = np.maximum(np.maximum(0.0, d - 3.0 * u), u - d) <= allowance
+    else:
+        # A finger's in-plane distance depends on (y, z) alone: once per grid column.
+        plane = {(b, c): _in_plane(u, b, c) for b in ys.tolist() for c in zs.tolist()}
+        keep = np.array([_off_plane(plane[(b, c)], a, config) <= allowance for a, b, c in P.tolist()])
     return P[keep] if keep.any() else np.zeros((1, 3))
-
-
-def _unit_model(u: float) -> HandModel:
-    return HandModel(phalanx_mm={"thumb": u, "index": u, "middle": u, "ring": u, "little": u})

@@ -38,15 +38,15 @@ class Scene:
 
     hand: HandReach | None
     focal: tuple[float, float]
-    right_centre: np.ndarray
+    right_centre: np.ndarray | tuple[float, float, float]
     others: dict[str, np.ndarray]
 
 
-def distance_to_camera(X: np.ndarray, view: int, scene: Scene) -> float:
-    """mm from the view's camera centre to ``X`` (3,) mm."""
-    c = scene.right_centre if view else None
-    x, y, z = X.tolist()
-    if c is not None:
+def distance_to_camera(X, view: int, scene: Scene) -> float:
+    """mm from the view's camera centre to ``X`` (3,) mm (an array, or three floats)."""
+    x, y, z = X.tolist() if isinstance(X, np.ndarray) else X
+    if view:
+        c = scene.right_centre
         x, y, z = x - c[0], y - c[1], z - c[2]
     return math.sqrt(x * x + y * y + z * z)
 
@@ -56,10 +56,11 @@ def distance_to_camera(X: np.ndarray, view: int, scene: Scene) -> float:
 _AREA_RADIUS_TOL = 0.45
 
 
-def size_error(track: MarkerTrack, view: int, blob: Blob, X: np.ndarray, scene: Scene,
+def size_error(track: MarkerTrack, view: int, blob: Blob, X, scene: Scene,
                cfg: TrackerConfig) -> float | None:
-    """How far the blob is from the ball the marker's learnt size gives at ``X``, in one
-    view, as a fraction of its tolerance (over 1: refused); None before the size is learnt.
+    """How far the blob is from the ball the marker's learnt size gives at ``X`` (3,) mm
+    (an array, or three floats), in one view, as a fraction of its tolerance (over 1:
+    refused); None before the size is learnt.
 
     Two measures: the blob's area against the ball's disc there, judged strictly where it
     is larger (a blob larger than the ball's disc holds something else of its colour,
@@ -77,9 +78,10 @@ def size_error(track: MarkerTrack, view: int, blob: Blob, X: np.ndarray, scene: 
     return max(over, 0.5 * e) / cfg.size_tol
 
 
-def hand_excess(name: str, X: np.ndarray, scene: Scene, cfg: TrackerConfig, first: bool = False) -> float | None:
-    """How far (a fraction of the allowance) ``X`` lies inside the hand's limit for marker
-    ``name``: 0 deep inside, 1 at the edge; None beyond it.
+def hand_excess(name: str, X, scene: Scene, cfg: TrackerConfig, first: bool = False) -> float | None:
+    """How far (a fraction of the allowance) ``X`` (3,) mm (an array, or three floats)
+    lies inside the hand's limit for marker ``name``: 0 deep inside, 1 at the edge; None
+    beyond it.
 
     Before the start pose gives the bases, every fingertip lies within a hand's span of
     the others; and a marker seen for the ``first`` time is taken in the start pose
@@ -93,7 +95,7 @@ def hand_excess(name: str, X: np.ndarray, scene: Scene, cfg: TrackerConfig, firs
         # Nothing to judge a marker seen for the first time by: not taken alone.
         return None if first else 0.0
     med = [median(p[k] for p in pts) for k in range(3)]
-    x, y, z = X.tolist()
+    x, y, z = X.tolist() if isinstance(X, np.ndarray) else X
     d = math.sqrt((x - med[0]) ** 2 + (y - med[1]) ** 2 + (z - med[2]) ** 2)
     if d > cfg.hand_span_mm:
         return None
@@ -104,19 +106,23 @@ def hand_excess(name: str, X: np.ndarray, scene: Scene, cfg: TrackerConfig, firs
 
 
 def judge(track: MarkerTrack, pair: Pair, blobs: tuple[Blob, Blob], scene: Scene,
-          cfg: TrackerConfig, row_sigma: float = 1.0) -> float | None:
+          cfg: TrackerConfig, row_sigma: float = 1.0, pred: tuple[float, float, float] | None = None
+          ) -> float | None:
     """The cost of taking ``pair`` (its blobs in the left and right view) for ``track``'s
-    marker, or None when a gate refuses it."""
-    X = pair.xyz
+    marker, or None when a gate refuses it. ``pred``: the track's predicted position as
+    three floats, where the caller judges many pairs of one track (else made here)."""
+    # Plain floats throughout: numpy's per-call cost on a 3-vector is ~10x the arithmetic.
+    X = pair.xyz.tolist()
     inside = hand_excess(track.name, X, scene, cfg, first=not track.seen)
     if inside is None:
         return None
     cost = inside * inside
-    pred = track.predicted() if track.seen else None
+    if pred is None and track.seen:
+        pred = track.predicted_floats()
     if pred is not None and track.since < 10**5:
         k = track.since + 1  # frames from its last fix to this one
         gate = cfg.motion_gate(k)
-        d = dist(X, pred)
+        d = _dist(X, pred)
         if d > gate:
             return None
         sigma = 0.3 * gate
@@ -134,15 +140,21 @@ def judge(track: MarkerTrack, pair: Pair, blobs: tuple[Blob, Blob], scene: Scene
             return None
         cost += (lr / cfg.size_tol) ** 2
     cost += (pair.row_error / row_sigma) ** 2
+    name = track.name
     for m, p in scene.others.items():
-        if m != track.name and dist(X, p) < 8.0:
+        if m != name and _dist(X, p.tolist()) < 8.0:
             return None  # one place holds one ball
     return cost
 
 
 def dist(a: np.ndarray, b: np.ndarray) -> float:
     """|a - b| of two (3,) points, in plain floats (numpy's norm costs ~5 us a call)."""
-    (ax, ay, az), (bx, by, bz) = a.tolist(), b.tolist()
+    return _dist(a.tolist(), b.tolist())
+
+
+def _dist(a, b) -> float:
+    """|a - b| of two points given as three floats each."""
+    (ax, ay, az), (bx, by, bz) = a, b
     return math.sqrt((ax - bx) ** 2 + (ay - by) ** 2 + (az - bz) ** 2)
 
 
@@ -153,8 +165,9 @@ def best_pair(track: MarkerTrack, pairs: list[Pair], left: list[Blob], right: li
     per left and per right candidate, a cost added for how it was found (an alternative
     blob of the window, a search hit) over the window's own blob."""
     best = None
+    pred = track.predicted_floats() if track.seen and pairs else None
     for p in pairs:
-        c = judge(track, p, (left[p.li], right[p.ri]), scene, cfg)
+        c = judge(track, p, (left[p.li], right[p.ri]), scene, cfg, pred=pred)
         if c is None:
             continue
         if penalties is not None:

@@ -95,6 +95,14 @@ class MarkerTrack:
             return None
         return self.xyz + self.vel
 
+    def predicted_floats(self) -> tuple[float, float, float] | None:
+        """:meth:`predicted` as three floats (the same sums: for the per-candidate tests,
+        where numpy's per-call cost on a 3-vector is ~10x the arithmetic)."""
+        if self.xyz is None:
+            return None
+        (x, y, z), (vx, vy, vz) = self.xyz.tolist(), self.vel.tolist()
+        return x + vx, y + vy, z + vz
+
     def radius_mm(self, view: int) -> float | None:
         """Its radius in mm as ``view`` measures it (median of recent samples), or None
         before five samples."""

@@ -80,7 +80,8 @@ class StereoTracker:
         self.sign = rect.max_disparity_sign()
         self.focal = (float(rect.K1[0, 0]), float(rect.K2[0, 0]))
         b = -float(rect.P2[0, 3]) / float(rect.P2[0, 0])  # the right camera's x in the rectified frame
-        self.right_centre = np.array([b, 0.0, 0.0]) @ self.R1
+        self.right_centre = tuple((np.array([b, 0.0, 0.0]) @ self.R1).tolist())
+        self._cameras = Scene(None, self.focal, self.right_centre, {})  # for a distance to a camera
         self.seeds = seeds_of(model)
         # Each marker's right-view observations over time (rectified px), to move a right
         # observation to the left frame's capture time (free-running cameras).
@@ -222,15 +223,14 @@ class StereoTracker:
     def _expect_sizes(self, tracks: list[MarkerTrack]) -> None:
         """Each view's expected disc area px of each marker at its predicted position, from
         its learnt size (what a blob is judged merged against)."""
-        scene = Scene(None, self.focal, self.right_centre, {})
         for t in tracks:
-            pred = t.predicted() if t.seen and t.state != "lost" else None
+            pred = t.predicted_floats() if t.seen and t.state != "lost" else None
             for v, vm in enumerate(t.views):
                 R = t.radius_mm(v) if pred is not None else None
                 if R is None:
                     vm.expect_area = 0.0
                 else:
-                    r = self.focal[v] * R / max(distance_to_camera(pred, v, scene), 1.0)
+                    r = self.focal[v] * R / max(distance_to_camera(pred, v, self._cameras), 1.0)
                     vm.expect_area = math.pi * r * r
 
     # ------------------------------------------------------------------ labelling
@@ -666,16 +666,17 @@ class StereoTracker:
         """A marker tracked this frame on pair ``d``: its 3D and per-view state move on."""
         _, bl, br, p, source = d
         X = p.xyz
+        Xf = X.tolist()  # plain floats: the same arithmetic as numpy's, at a tenth of its cost
         if t.since == 0 and t.xyz is not None:
             a = self.cfg.velocity_alpha
-            t.vel = a * (X - t.xyz) + (1 - a) * t.vel
+            t.vel = np.array([a * (x - x0) + (1 - a) * v for x, x0, v in zip(Xf, t.xyz.tolist(), t.vel.tolist())])
         else:
             t.vel = np.zeros(3)
         t.xyz, t.since, t.unseen, t.seen, t.state = X, 0, 0, True, "tracked"
         t.streak += 1
         for v, b in ((0, bl), (1, br)):
             self._advance_view(t, v, b, b.found_by != "window" or source == "search", images[v])
-        self._learn_size(t, bl, br, X)
+        self._learn_size(t, bl, br, Xf)
         rep = self._report(t, p.uv_left, p.uv_right, p.row_error, source)
         rep.unaligned = t.name in self._shift and self._shift[t.name] is None
         return rep
@@ -741,24 +742,24 @@ class StereoTracker:
         other = t.views[1 - v]
         other.peer_area = vm.area
 
-    def _learn_size(self, t: MarkerTrack, bl: Blob, br: Blob, X: np.ndarray) -> None:
+    def _learn_size(self, t: MarkerTrack, bl: Blob, br: Blob, X) -> None:
         """A view that measured the ball on its limb gives its radius in mm as that camera
         sees it: r_px * distance / f. Taken where the blob fills much of its limb circle (a
         ball partly hidden by its own finger still shows its limb), and, where both views
-        measured a limb, where they see about one radius (else one limb fit is off)."""
+        measured a limb, where they see about one radius (else one limb fit is off). ``X``:
+        (3,) mm, an array or three floats."""
         ok = [b.limb and 0.6 <= b.area / (math.pi * b.radius * b.radius) <= 1.1 for b in (bl, br)]
         if ok[0] and ok[1] and abs(math.log(bl.radius / br.radius)) > 0.5 * self.cfg.size_tol:
             return
-        scene = Scene(None, self.focal, self.right_centre, {})
         for v, b in ((0, bl), (1, br)):
             if ok[v]:
-                t.learn_radius(v, b.radius * distance_to_camera(X, v, scene) / self.focal[v])
+                t.learn_radius(v, b.radius * distance_to_camera(X, v, self._cameras) / self.focal[v])
 
     def _report(self, t: MarkerTrack, uv_l, uv_r, row_error, source: str) -> StereoMarker:
         views = []
         for vm in t.views:
             st = "tracked" if vm.missing == 0 else ("lost" if vm.uv is None else "predicted")
-            uv = None if vm.uv is None else (float(vm.uv[0]), float(vm.uv[1]))
+            uv = None if vm.uv is None else tuple(vm.uv.tolist())
             views.append(ViewReport(uv, st, vm.window))
         return StereoMarker(t.state, views[0], views[1], uv_l, uv_r, None if t.xyz is None else t.xyz.copy(),
                             row_error, source=source)
