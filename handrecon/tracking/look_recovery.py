@@ -121,5 +121,7 @@ def looks_like(track: MarkerTrack, v: int, image: np.ndarray, uv: np.ndarray, fr
     tpl = track.views[v].look
     if tpl is None or frame - tpl.frame > LOOK_FRAMES:
         return None
-    found = find_template(image, tpl, uv, 3, MIN_LOOK_SCORE)
+    # Only the score is asked for: no sub-pixel refinement of the place (it leaves the
+    # score as it is, and costs more than the match).
+    found = find_template(image, tpl, uv, 3, math.inf)
     return found is not None and found[1] >= MIN_LOOK_SCORE

@@ -22,11 +22,20 @@ Box = tuple[int, int, int, int]  # x, y, w, h px
 _GRID_STEP_MM = 25.0  # about the spacing of the reachable set's grid (hand/reach.py)
 
 
-def _ball(centre: np.ndarray, radius: float, n: int = 5) -> np.ndarray:
-    """(K, 3) mm: a grid spanning a ball, for projecting a search region."""
-    g = np.linspace(-radius, radius, n)
-    P = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
-    return centre + P[np.einsum("ij,ij->i", P, P) <= radius * radius * 1.0001]
+def _ball_cells(n: int) -> np.ndarray:
+    """(K, 3) indices into an ``n``-point axis of the cells of an n x n x n grid over
+    [-1, 1]^3 that lie within the unit ball (a grid's cells scale with its ball)."""
+    g = np.linspace(-1.0, 1.0, n)
+    idx = np.stack(np.meshgrid(*[np.arange(n)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    return idx[(g[idx] ** 2).sum(axis=1) <= 1.0001]
+
+
+_BALL_CELLS = _ball_cells(5)
+
+
+def _ball(centre: np.ndarray, radius: float) -> np.ndarray:
+    """(K, 3) mm: a 5 x 5 x 5 grid spanning a ball, for projecting a search region."""
+    return centre + np.linspace(-radius, radius, 5)[_BALL_CELLS]
 
 
 def region_points(track: MarkerTrack, reach_points: np.ndarray | None, others: list[np.ndarray],
