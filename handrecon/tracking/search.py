@@ -13,9 +13,10 @@ from __future__ import annotations
 import numpy as np
 
 from handrecon.core.numeric import median_point
-from handrecon.markers.detect import clip_box
+from handrecon.markers.detect import Blob, clip_box
 from handrecon.markers.search import Candidate
 from handrecon.stereo.rectify import Rectifier
+from handrecon.tracking.projection import RawProjector
 from handrecon.tracking.state import MarkerTrack, TrackerConfig
 
 Box = tuple[int, int, int, int]  # x, y, w, h px
@@ -59,11 +60,11 @@ def region_points(track: MarkerTrack, reach_points: np.ndarray | None, others: l
     return None
 
 
-def project_region(points: np.ndarray, rect: Rectifier, size: tuple[int, int], pad_px: float
+def project_region(points: np.ndarray, rect: Rectifier | RawProjector, size: tuple[int, int], pad_px: float
                    ) -> tuple[Box | None, Box | None]:
     """The boxes (x, y, w, h) raw px that ``points`` (K, 3) mm project into, in the left
-    and the right view, grown by ``pad_px`` (a blob around a centre on the edge); None
-    for a view where nothing projects inside the image."""
+    and the right view (``rect.project``), grown by ``pad_px`` (a blob around a centre on
+    the edge); None for a view where nothing projects inside the image."""
     H, W = size
     out = []
     for uv in rect.project(points):
@@ -104,3 +105,10 @@ def row_bands(left_rect: np.ndarray, box: Box, rect: Rectifier, size: tuple[int,
     if y1 - y0 < 4:
         return None
     return (x, y0, w, y1 - y0)
+
+
+def as_blob(c: Candidate) -> Blob:
+    """A search candidate as a blob: its centroid, and the radius of its area."""
+    uv = np.asarray(c.uv, float)
+    return Blob(uv, (float(uv[0]), float(uv[1])), float(c.area), c.radius, tuple(int(v) for v in c.bbox),
+                found_by="search")

@@ -41,7 +41,8 @@ from handrecon.stereo.rectify import Rectifier
 from handrecon.stereo.time_align import PairTiming, ViewTrack
 from handrecon.tracking.label import Scene, best_pair, dist, distance_to_camera, hand_excess, size_error
 from handrecon.tracking.look_recovery import find_by_look, find_near_prediction, find_on_row, looks_like
-from handrecon.tracking.search import project_region, rectified, region_points, row_bands
+from handrecon.tracking.projection import RawProjector, warm_up as _warm_projection
+from handrecon.tracking.search import as_blob, project_region, rectified, region_points, row_bands
 from handrecon.tracking.shading_search import ball_by_shading
 from handrecon.tracking.state import MarkerTrack, StereoMarker, TrackerConfig, ViewReport
 from handrecon.tracking.windows import view_windows
@@ -65,6 +66,7 @@ class StereoTracker:
             raise ValueError("the rectification needs its Q matrix to triangulate")
         self.model = model
         self.rect = rect
+        self.projector = RawProjector(rect)  # 3D -> raw px of both views, compiled
         self.Q = np.asarray(rect.Q, float)
         self.R1 = np.asarray(rect.R1, float)
         self.cfg = config or TrackerConfig()
@@ -307,7 +309,7 @@ class StereoTracker:
                 if d is not None:
                     return d
         if len(fouled) == 2:
-            guess = self.rect.project(pred[None])
+            guess = self.projector.project(pred[None])
             hits = [find_near_prediction(t, v, images[v], guess[v][0], self.rect, pred, self.cfg, self.frame)
                     for v in (0, 1)]
             if hits[0] is not None and hits[1] is not None:
@@ -379,7 +381,7 @@ class StereoTracker:
             if pts is None:
                 boxes = ((0, 0, W, H), (0, 0, W, H))
             else:
-                boxes = project_region(pts, self.rect, self._size, 2.0 * r_px + 4)
+                boxes = project_region(pts, self.projector, self._size, 2.0 * r_px + 4)
             if boxes[0] is None or boxes[1] is None:
                 continue
             rr = self._radius_range(t, held)
@@ -407,7 +409,7 @@ class StereoTracker:
             rr, extra = self._to_left_time(n, rectified(cr, self.rect.right))
             pairs = pair_candidates(rectified(cl, self.rect.left), rr, self.Q, self.R1, self.cfg.row_tol + 1.5,
                                     self.sign, extra)
-            L, R = [_as_blob(c) for c in cl], [_as_blob(c) for c in cr]
+            L, R = [as_blob(c) for c in cl], [as_blob(c) for c in cr]
             pen = None
             alone = cl
             if not t.seen and n in self.seeds and held:
@@ -441,7 +443,7 @@ class StereoTracker:
         depth = median(float((p @ self.R1.T)[2]) for p in others)
         for v, cands in ((0, cl), (1, cr)):
             for c in cands[:3]:
-                b = _as_blob(c)
+                b = as_blob(c)
                 if looks_like(t, v, images[v], b.uv, self.frame) is False:
                     continue  # a piece of something of its colour, not the ball
                 hit = find_on_row(t, v, b, images, self.rect, depth, 0.5 * self.cfg.hand_span_mm, self.cfg,
@@ -700,8 +702,8 @@ class StereoTracker:
             return
         X = np.array([t.xyz for t, _ in live])
         now_r = self.rect.project_rectified(X)
-        now = (self.rect.raw_left(now_r[0]), self.rect.raw_right(now_r[1]))
-        nxt = self.rect.project(X + np.array([t.vel for t, _ in live]))
+        now = self.projector.project(X)
+        nxt = self.projector.project(X + np.array([t.vel for t, _ in live]))
         for k, (t, source) in enumerate(live):
             for v, vm in enumerate(t.views):
                 if vm.missing == 0:
@@ -780,13 +782,6 @@ def _describe(ws: list[Window | None], d: tuple | None) -> str:
     return " | ".join(parts)
 
 
-def _as_blob(c: Candidate) -> Blob:
-    """A search candidate as a blob: its centroid, and the radius of its area."""
-    uv = np.asarray(c.uv, float)
-    return Blob(uv, (float(uv[0]), float(uv[1])), float(c.area), c.radius, tuple(int(v) for v in c.bbox),
-                found_by="search")
-
-
 def warm_up() -> None:
     """Compile, or load from numba's cache, every compiled kernel tracking runs
     (:mod:`handrecon.core.jit`), on a tiny scene with the array types and layouts tracking
@@ -812,3 +807,4 @@ def warm_up() -> None:
         saturation_sum(b, sat)
         weighted_moments(b, sat, lut)
     forward_neighbour_filter(blob, 3)
+    _warm_projection()
