@@ -17,16 +17,16 @@ from handrecon.markers.detect import ViewMarker, Window, clip_box
 from handrecon.tracking.state import MarkerTrack, TrackerConfig
 
 
-def _motion(vms: list[ViewMarker]) -> list[tuple[ViewMarker, float, float, float]]:
+def _motion(vms: list[ViewMarker]) -> list[tuple[ViewMarker, float, float, float, float]]:
     """Per marker with a position: (its view marker, where the view expects it this
-    frame (x, y) raw px, its speed px per frame), in plain floats (numpy scalars cost
-    ~10x)."""
+    frame (x, y) raw px, its speed px per frame, its radius px), in plain floats (numpy
+    scalars cost ~10x)."""
     out = []
     for vm in vms:
         if vm.uv is None:
             continue
         (ux, uy), (vx, vy) = vm.uv.tolist(), vm.vel.tolist()
-        out.append((vm, ux + vx, uy + vy, math.hypot(vx, vy)))
+        out.append((vm, ux + vx, uy + vy, math.hypot(vx, vy), vm.radius))
     return out
 
 
@@ -46,7 +46,7 @@ def _outer(act: list[tuple], size: tuple[int, int], cfg: TrackerConfig) -> tuple
     ys = [a[2] for a in act]
     x0, x1, y0, y1 = min(xs), max(xs), min(ys), max(ys)
     speed = max(a[3] for a in act)
-    rmax = max(a[0].radius for a in act)
+    rmax = max(a[4] for a in act)
     extent = max(x1 - x0, y1 - y0, 4 * rmax)
     grow = min(cfg.outer_max, 2.0 * speed / extent)
     gx, gy = 0.5 * grow * (x1 - x0), 0.5 * grow * (y1 - y0)
@@ -62,10 +62,13 @@ def view_windows(tracks: list[MarkerTrack], view: int, size: tuple[int, int], cf
         return []
     ox0, oy0, ox1, oy1 = outer
     out = []
-    for vm, px, py, speed in act:
-        half = (cfg.search_scale + min(vm.missing, 2)) * vm.radius + 0.25 * speed + 3
-        x0, y0 = max(int(px - half), ox0), max(int(py - half), oy0)
-        x1, y1 = min(int(px + half) + 2, ox1), min(int(py + half) + 2, oy1)
+    scale = cfg.search_scale
+    for vm, px, py, speed, radius in act:
+        half = (scale + (vm.missing if vm.missing < 2 else 2)) * radius + 0.25 * speed + 3
+        # The square clipped to the outer rectangle (conditionals: ints, as max/min give).
+        x0, y0, x1, y1 = int(px - half), int(py - half), int(px + half) + 2, int(py + half) + 2
+        x0, y0 = (x0 if x0 > ox0 else ox0), (y0 if y0 > oy0 else oy0)
+        x1, y1 = (x1 if x1 < ox1 else ox1), (y1 if y1 < oy1 else oy1)
         box = (x0, y0, x1, y1) if x1 - x0 >= 2 and y1 - y0 >= 2 else None
         out.append(Window(vm, box, (px, py)))
     return out
