@@ -134,9 +134,9 @@ def _region_in_h(u: float, thumb: bool, allowance: float, config: ReachConfig, n
         xs = (config.plane_mm + allowance) * np.array([-1.0, 0.0, 1.0])
         ys = zs = reach * g
     P = np.stack(np.meshgrid(xs, ys, zs, indexing="ij"), -1).reshape(-1, 3)
-    # The tests of HandReach.excess in the hand frame (base at 0, identity axes), on the
-    # grid at once: the grid changes with the allowance, that is with the palm's
-    # uncertainty, so most frames of a moving hand make it anew.
+    # HandReach.excess's test with the base at 0 and the identity for axes (x, y, z are
+    # the H coordinates themselves), for the whole grid at once: the grid changes with
+    # the allowance (the palm's uncertainty), so a moving hand makes it anew often.
     x, y, z = P[:, 0], P[:, 1], P[:, 2]
     if thumb:
         d = np.sqrt(x * x + y * y + z * z)

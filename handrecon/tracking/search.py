@@ -25,7 +25,8 @@ _GRID_STEP_MM = 25.0  # about the spacing of the reachable set's grid (hand/reac
 
 def _ball_cells(n: int) -> np.ndarray:
     """(K, 3) indices into an ``n``-point axis of the cells of an n x n x n grid over
-    [-1, 1]^3 that lie within the unit ball (a grid's cells scale with its ball)."""
+    [-1, 1]^3 that lie within the unit ball: the same cells lie within any ball its grid
+    spans (the grid scales with the ball; the test's 1e-4 slack outweighs rounding)."""
     g = np.linspace(-1.0, 1.0, n)
     idx = np.stack(np.meshgrid(*[np.arange(n)] * 3, indexing="ij"), -1).reshape(-1, 3)
     return idx[(g[idx] ** 2).sum(axis=1) <= 1.0001]

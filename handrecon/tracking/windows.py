@@ -30,15 +30,11 @@ def _motion(vms: list[ViewMarker]) -> list[tuple[ViewMarker, float, float, float
     return out
 
 
-def outer_rectangle(vms: list[ViewMarker], size: tuple[int, int], cfg: TrackerConfig
+def outer_rectangle(act: list[tuple], size: tuple[int, int], cfg: TrackerConfig
                     ) -> tuple[int, int, int, int] | None:
-    """(x0, y0, x1, y1) raw px: the inner rectangle over the predicted centres grown by
-    0-``outer_max`` with speed plus a margin; None when no marker has a position."""
-    return _outer(_motion(vms), size, cfg)
-
-
-def _outer(act: list[tuple], size: tuple[int, int], cfg: TrackerConfig) -> tuple[int, int, int, int] | None:
-    """:func:`outer_rectangle` of the markers' :func:`_motion`."""
+    """(x0, y0, x1, y1) raw px: the inner rectangle over the predicted centres of the
+    markers' :func:`_motion` ``act`` grown by 0-``outer_max`` with speed plus a margin;
+    None when no marker has a position."""
     if not act:
         return None
     H, W = size
@@ -57,7 +53,7 @@ def _outer(act: list[tuple], size: tuple[int, int], cfg: TrackerConfig) -> tuple
 def view_windows(tracks: list[MarkerTrack], view: int, size: tuple[int, int], cfg: TrackerConfig) -> list[Window]:
     """Each marker's window in one view, for the markers with a position there."""
     act = _motion([t.views[view] for t in tracks])
-    outer = _outer(act, size, cfg)
+    outer = outer_rectangle(act, size, cfg)
     if outer is None:
         return []
     ox0, oy0, ox1, oy1 = outer
