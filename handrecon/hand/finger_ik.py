@@ -44,8 +44,9 @@ y < 0 the circle a^2 + b^2 = (3/2)^2. A target outside is moved to the nearest p
 boundary (the thesis's "projection"), and reported as clamped.
 
 :func:`solve_finger` returns a :class:`FingerSolution`; :func:`solve_finger_floats` is the same
-solver handing back plain floats, for the per-frame loop (HandSolver), where building small
-numpy arrays per finger cost more than the search itself.
+solver handing back plain floats. The solution space and the search are compiled kernels
+(:mod:`handrecon.core.jit`): :class:`handrecon.hand.solver.HandSolver` solves all five fingers
+of a frame in one call of them.
 """
 
 from __future__ import annotations
@@ -55,6 +56,9 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
+
+from handrecon.core.jit import kernel
+from handrecon.hand.pymath import py_hypot, py_max, py_min, py_pow
 
 _PI = math.pi
 _NAN = math.nan
@@ -132,39 +136,72 @@ def finger_fk(base: np.ndarray, u: float, theta1: float, beta: float, alpha: flo
 
 
 # ----------------------------------------------------------------------------- solution space
+# Compiled (handrecon.core.jit): the hand solver runs all of this per finger per frame, and
+# the palm's estimator and the tracker's reach test the region too. Each function is the
+# arithmetic of the Python it replaced, operation for operation (Python's ``**`` and
+# ``math.hypot`` through hand.pymath), so the results are bit for bit the same.
 
 _E_A, _E_B = 3.0, 1.5  # semi-axes of the lower-right ellipse (along a, along b)
 
 
+@kernel
 def in_solution_space(a: float, b: float) -> bool:
     """True when the in-plane point (a, b) (thesis units) lies in the Fig. 3.7 region."""
     if a >= 0.0:
         if b >= 0.0:
             return a * a + b * b <= 9.0
-        return (a / _E_A) ** 2 + (b / _E_B) ** 2 <= 1.0
+        return py_pow(a / _E_A, 2.0) + py_pow(b / _E_B, 2.0) <= 1.0
     if b >= 1.0:
-        return a * a + (b - 1.0) ** 2 <= 4.0
+        return a * a + py_pow(b - 1.0, 2.0) <= 4.0
     if b >= 0.0:
         return a >= -(b + 3.0) / 2.0
     return a * a + b * b <= 2.25
 
 
-def _nearest_on_arc(a: float, b: float, ca: float, cb: float, r: float,
-                    ok, ends) -> tuple[float, float]:
+@kernel
+def _sq_dist(pa: float, pb: float, a: float, b: float) -> float:
+    return py_pow(pa - a, 2.0) + py_pow(pb - b, 2.0)
+
+
+@kernel
+def _nearer(a: float, b: float, pa: float, pb: float, qa: float, qb: float) -> tuple[float, float]:
+    """Of p and q the nearer to (a, b); p on a tie (Python's min keeps the first)."""
+    if _sq_dist(qa, qb, a, b) < _sq_dist(pa, pb, a, b):
+        return qa, qb
+    return pa, pb
+
+
+@kernel
+def _nearest_on_arc(a: float, b: float, ca: float, cb: float, r: float, arc: int) -> tuple[float, float]:
+    """Nearest point of one of the boundary's three circle arcs (centre (ca, cb), radius r):
+    arc 0 the reach circle's quarter a, b >= 0 (ends (3, 0), (0, 3)); 1 the circle about
+    (0, 1), a <= 0, b >= 1 (ends (0, 3), (-2, 1)); 2 the small circle's quarter a, b <= 0
+    (ends (-1.5, 0), (0, -1.5)). The radial projection when it lies on the arc, else the
+    nearer end."""
     da, db = a - ca, b - cb
-    n = math.hypot(da, db)
+    n = py_hypot(da, db)
     if n > 0.0:
         pa, pb = ca + r * da / n, cb + r * db / n
-        if ok(pa, pb):
+        if arc == 0:
+            ok = pa >= 0.0 and pb >= 0.0
+        elif arc == 1:
+            ok = pa <= 0.0 and pb >= 1.0
+        else:
+            ok = pa <= 0.0 and pb <= 0.0
+        if ok:
             return pa, pb
-    return min(ends, key=lambda e: (e[0] - a) ** 2 + (e[1] - b) ** 2)
+    if arc == 0:
+        return _nearer(a, b, 3.0, 0.0, 0.0, 3.0)
+    if arc == 1:
+        return _nearer(a, b, 0.0, 3.0, -2.0, 1.0)
+    return _nearer(a, b, -1.5, 0.0, 0.0, -1.5)
 
 
+@kernel
 def _nearest_on_ellipse_q4(a: float, b: float) -> tuple[float, float]:
     """Nearest point of the ellipse quarter a >= 0, b <= 0 (semi-axes 3, 1.5)."""
     if a < 0.0 or b > 0.0:
-        ends = ((_E_A, 0.0), (0.0, -_E_B))
-        return min(ends, key=lambda e: (e[0] - a) ** 2 + (e[1] - b) ** 2)
+        return _nearer(a, b, _E_A, 0.0, 0.0, -_E_B)
     # Fixed-point iteration on the parameter angle (stays on the ellipse; converges fast for
     # points outside it, which is the only use here).
     px, py = abs(a), abs(b)
@@ -172,41 +209,42 @@ def _nearest_on_ellipse_q4(a: float, b: float) -> tuple[float, float]:
     ea, eb = _E_A, _E_B
     for _ in range(6):
         x, y = ea * tx, eb * ty
-        ex = (ea * ea - eb * eb) * tx ** 3 / ea
-        ey = (eb * eb - ea * ea) * ty ** 3 / eb
+        ex = (ea * ea - eb * eb) * py_pow(tx, 3.0) / ea
+        ey = (eb * eb - ea * ea) * py_pow(ty, 3.0) / eb
         rx, ry = x - ex, y - ey
         qx, qy = px - ex, py - ey
-        r, q = math.hypot(rx, ry), math.hypot(qx, qy)
-        tx = min(1.0, max(0.0, (qx * r / q + ex) / ea))
-        ty = min(1.0, max(0.0, (qy * r / q + ey) / eb))
-        t = math.hypot(tx, ty)
+        r, q = py_hypot(rx, ry), py_hypot(qx, qy)
+        tx = py_min(1.0, py_max(0.0, (qx * r / q + ex) / ea))
+        ty = py_min(1.0, py_max(0.0, (qy * r / q + ey) / eb))
+        t = py_hypot(tx, ty)
         tx, ty = tx / t, ty / t
     return ea * tx, -eb * ty
 
 
+@kernel
+def _nearest_on_segment(a: float, b: float, p0: float, p1: float, q0: float, q1: float) -> tuple[float, float]:
+    va, vb = q0 - p0, q1 - p1
+    t = ((a - p0) * va + (b - p1) * vb) / (va * va + vb * vb)
+    t = py_min(1.0, py_max(0.0, t))
+    return p0 + t * va, p1 + t * vb
+
+
+@kernel
 def clamp_to_solution_space(a: float, b: float) -> tuple[float, float, bool]:
     """Move (a, b) (thesis units) onto the Fig. 3.7 boundary if outside; (a', b', clamped)."""
     if in_solution_space(a, b):
         return a, b, False
-    cands = (
-        _nearest_on_arc(a, b, 0.0, 0.0, 3.0, lambda pa, pb: pa >= 0.0 and pb >= 0.0,
-                        ((3.0, 0.0), (0.0, 3.0))),
-        _nearest_on_ellipse_q4(a, b),
-        _nearest_on_arc(a, b, 0.0, 1.0, 2.0, lambda pa, pb: pa <= 0.0 and pb >= 1.0,
-                        ((0.0, 3.0), (-2.0, 1.0))),
-        _nearest_on_segment(a, b, (-2.0, 1.0), (-1.5, 0.0)),
-        _nearest_on_arc(a, b, 0.0, 0.0, 1.5, lambda pa, pb: pa <= 0.0 and pb <= 0.0,
-                        ((-1.5, 0.0), (0.0, -1.5))),
-    )
-    pa, pb = min(cands, key=lambda e: (e[0] - a) ** 2 + (e[1] - b) ** 2)
+    # The nearest of the five pieces' nearest points, the first of equals.
+    pa, pb = _nearest_on_arc(a, b, 0.0, 0.0, 3.0, 0)
+    ca, cb = _nearest_on_ellipse_q4(a, b)
+    pa, pb = _nearer(a, b, pa, pb, ca, cb)
+    ca, cb = _nearest_on_arc(a, b, 0.0, 1.0, 2.0, 1)
+    pa, pb = _nearer(a, b, pa, pb, ca, cb)
+    ca, cb = _nearest_on_segment(a, b, -2.0, 1.0, -1.5, 0.0)
+    pa, pb = _nearer(a, b, pa, pb, ca, cb)
+    ca, cb = _nearest_on_arc(a, b, 0.0, 0.0, 1.5, 2)
+    pa, pb = _nearer(a, b, pa, pb, ca, cb)
     return pa, pb, True
-
-
-def _nearest_on_segment(a: float, b: float, p: tuple[float, float], q: tuple[float, float]):
-    va, vb = q[0] - p[0], q[1] - p[1]
-    t = ((a - p[0]) * va + (b - p[1]) * vb) / (va * va + vb * vb)
-    t = min(1.0, max(0.0, t))
-    return p[0] + t * va, p[1] + t * vb
 
 
 def solution_space_boundary(n: int = 60) -> np.ndarray:
@@ -225,7 +263,16 @@ def solution_space_boundary(n: int = 60) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- the solver
+# The search is compiled too; a pose travels as a tuple (theta1, beta, alpha, tA, tB,
+# iterations, clamped, converged, residual, flag code, trace rows written), the flag
+# turned into its sentence by _flag_text. ``trace`` is an (n, 4) array the evaluated poses
+# are written to while rows remain (theta1, alpha, beta, difference); (0, 4) records none.
 
+_OK, _AT_BASE, _Q_NEGATIVE, _NO_ROOT, _NOT_MET, _THESIS_FAILED = range(6)
+_METHODS = ("root", "thesis")
+
+
+@kernel
 def _pose_rel(th: float, D: float) -> tuple[float, float]:
     """(alpha, beta) for first-phalanx angle ``th`` relative to the target direction.
 
@@ -245,8 +292,252 @@ def _pose_rel(th: float, D: float) -> tuple[float, float]:
     return alpha, beta
 
 
-def _result(tA, tB, theta_t, th, alpha, beta, iters, clamped, converged, residual, flag) -> FingerPose:
-    return FingerPose(theta_t + th, beta, alpha, (tA, tB), iters, clamped, converged, residual, flag)
+@kernel
+def _residual(alpha: float, beta: float, q: float) -> float:
+    if beta > 0.0 and alpha == alpha:
+        return abs(alpha / beta - q)
+    return math.inf
+
+
+@kernel
+def _traced(trace, k: int, theta1: float, al: float, be: float, r: float) -> int:
+    """Write one evaluated pose to row k of ``trace`` if there is room; the rows written."""
+    if k < trace.shape[0]:
+        trace[k, 0] = theta1
+        trace[k, 1] = al
+        trace[k, 2] = be
+        trace[k, 3] = r
+        return k + 1
+    return k
+
+
+@kernel
+def _scan(D: float, q: float):
+    """(12, 4) samples (th, g, alpha, beta) over th in [-pi, 0) for targets closer than one
+    phalanx."""
+    n = 12
+    out = np.empty((n, 4))
+    for k in range(n):
+        th = -1e-9 - (_PI - 2e-9) * k / (n - 1)
+        al, be = _pose_rel(th, D)
+        out[k, 0] = th
+        out[k, 1] = al - q * be
+        out[k, 2] = al
+        out[k, 3] = be
+    return out
+
+
+@kernel
+def _reach_half_width(D: float) -> float:
+    """Largest |th| (relative to the target direction) from which P1 still reaches T."""
+    c = (D * D - 3.0) / (2.0 * D)
+    return _PI if c <= -1.0 else math.acos(py_min(1.0, c))
+
+
+@kernel
+def _closest_by_scan(tA, tB, theta_t, D, q, clamped, flag, iters, ntr):
+    if D <= 1.0:
+        samples = _scan(D, q)
+    else:
+        samples = np.zeros((24, 4))
+        w = -_reach_half_width(D)
+        for k in range(24):
+            th = w * k / 23.0
+            al, be = _pose_rel(th, D)
+            samples[k, 0] = th
+            samples[k, 2] = al
+            samples[k, 3] = be
+    # The smallest (residual, |g|), the first of equals (Python's min over tuples).
+    best = 0
+    rb = _residual(samples[0, 2], samples[0, 3], q)
+    gb = abs(samples[0, 1])
+    for k in range(1, samples.shape[0]):
+        r = _residual(samples[k, 2], samples[k, 3], q)
+        g = abs(samples[k, 1])
+        if r < rb or (r == rb and g < gb):
+            best, rb, gb = k, r, g
+    th, al, be = samples[best, 0], samples[best, 2], samples[best, 3]
+    r = _residual(al, be, q)
+    return (theta_t + th, be, al, tA, tB, iters + samples.shape[0], clamped, False,
+            r if math.isfinite(r) else math.nan, flag, ntr)
+
+
+@kernel
+def _solve_root(tA, tB, theta_t, D, q, dift, max_iter, clamped, trace, ntr):
+    if D > 1.0:
+        lo = -_reach_half_width(D)
+        al, be = _pose_rel(lo, D)
+        if al != al:  # rounding at the reach limit
+            al, be = 0.0, math.atan2(math.sin(-lo), D - math.cos(lo)) - lo
+        glo = al - q * be
+        hi = 0.0
+        ahi = 2.0 * math.acos(py_min(1.0, 0.5 * (D - 1.0)))
+        ghi = ahi * (1.0 + 0.5 * q)
+        iters = 0
+    else:
+        samples = _scan(D, q)
+        iters = samples.shape[0]
+        found = False
+        lo = glo = hi = ghi = 0.0
+        for k in range(iters - 1):  # from th = 0 downwards: first sign change
+            g0, g1 = samples[k, 1], samples[k + 1, 1]
+            if g0 == g0 and g1 == g1 and (g0 > 0.0) != (g1 > 0.0):
+                lo, glo, hi, ghi = samples[k + 1, 0], g1, samples[k, 0], g0
+                found = True
+                break
+        if not found:
+            return _closest_by_scan(tA, tB, theta_t, D, q, clamped, _NO_ROOT, 0, ntr)
+    # Illinois regula falsi on g = alpha - q beta over [lo, hi]; g(lo), g(hi) of opposite sign.
+    have = False
+    br = bth = bal = bbe = 0.0
+    side = 0
+    n = 0
+    while n < max_iter:
+        th = (lo * ghi - hi * glo) / (ghi - glo) if ghi != glo else 0.5 * (lo + hi)
+        if not (lo < th < hi or hi < th < lo):
+            th = 0.5 * (lo + hi)
+        al, be = _pose_rel(th, D)
+        n += 1
+        g = al - q * be
+        r = _residual(al, be, q)
+        ntr = _traced(trace, ntr, theta_t + th, al, be, r)
+        if not have or r < br:
+            have, br, bth, bal, bbe = True, r, th, al, be
+        if r <= dift or g == 0.0 or abs(hi - lo) < 1e-15:
+            break
+        if (g > 0.0) == (ghi > 0.0):
+            hi, ghi = th, g
+            if side == 1:
+                glo *= 0.5
+            side = 1
+        else:
+            lo, glo = th, g
+            if side == -1:
+                ghi *= 0.5
+            side = -1
+    conv = br <= dift
+    return (theta_t + bth, bbe, bal, tA, tB, iters + n, clamped, conv, br,
+            _OK if conv else _NOT_MET, ntr)
+
+
+@kernel
+def _solve_thesis(tA, tB, theta_t, D, c0, c1, c2, q, dift, max_iter, clamped, d_from_p1, trace):
+    """Thesis 3.1.4.1.1 step iii-x: theta1 = theta/2, then halve or grow by half.
+
+    ``iterations`` counts the poses evaluated (the thesis's loop count, Table 1 rows); a
+    theta1 from which the last two phalanges cannot reach T is not a pose (the thesis's
+    acos would fail there) and only moves theta1 on, within a cap of 4 * max_iter steps.
+    """
+    theta1 = 0.5 * theta_t
+    if theta1 == 0.0:
+        theta1 = 1e-3  # a straight-up target: halving/growing zero would never move
+    have = False
+    br = bth = bal = bbe = 0.0
+    n = 0
+    ntr = 0
+    loops = 0
+    while n < max_iter and loops < 4 * max_iter:
+        loops += 1
+        th = theta1 - theta_t
+        al, be = _pose_rel(th, D)
+        if al == al:
+            n += 1
+        if al != al:
+            # P1 turned too far to reach T with the other two phalanges: move towards T.
+            increase = theta1 < theta_t
+        else:
+            if d_from_p1:
+                d = py_hypot(tA - math.sin(theta1), tB - math.cos(theta1)) / 3.0
+                q = c0 + c1 * d + c2 * d * d
+            r = _residual(al, be, q)
+            ntr = _traced(trace, ntr, theta1, al, be, r)
+            if not have or r < br:
+                have, br, bth, bal, bbe = True, r, th, al, be
+            if r <= dift:
+                break
+            # alpha/beta < q: theta1 must grow (thesis step x b). beta <= 0 lies past the
+            # pole of the ratio, i.e. "too large" (step x a).
+            increase = be > 0.0 and al / be < q
+        # The thesis scales theta1 (it assumes theta1 > 0); for a hyperextended first
+        # phalanx (theta1 < 0, targets left of the y axis) the same scaling of the magnitude
+        # moves the other way, so the factor is chosen by the wanted direction.
+        grow = increase == (theta1 > 0.0)
+        theta1 = theta1 * 1.5 if grow else theta1 * 0.5
+    if not have or not math.isfinite(br):
+        q = c0 + c1 * D / 3.0 + c2 * py_pow(D / 3.0, 2.0)
+        fb = _solve_root(tA, tB, theta_t, D, q, dift, max_iter, clamped, np.empty((0, 4)), 0)
+        return (fb[0], fb[1], fb[2], fb[3], fb[4], fb[5] + n, fb[6], False, fb[8], _THESIS_FAILED, ntr)
+    conv = br <= dift
+    return (theta_t + bth, bbe, bal, tA, tB, n, clamped, conv, br, _OK if conv else _NOT_MET, ntr)
+
+
+@kernel
+def _solve_plane(a0: float, b0: float, c0: float, c1: float, c2: float, dift: float,
+                 max_iterations: int, method: int, d_from_p1: bool, trace):
+    """The finger search for the in-plane target (a0, b0), thesis units (validated input);
+    method 0 root, 1 thesis. Returns the pose tuple (see above)."""
+    tA, tB, clamped = clamp_to_solution_space(a0, b0)
+    D = py_hypot(tA, tB)
+    d = D / 3.0
+    q = c0 + c1 * d + c2 * d * d
+    if D < 1e-9:
+        # Every pose with the tip on the base is the same folded triangle (alpha = beta = 2pi/3).
+        a = 2.0 * _PI / 3.0
+        return (0.0 + 0.0, a, a, tA, tB, 0, clamped, abs(1.0 - q) <= dift, abs(1.0 - q), _AT_BASE, 0)
+    theta_t = math.atan2(tA, tB)
+    if D >= 3.0 - 1e-12:
+        # Full reach: the only pose is the straight finger; alpha = beta = 0 meets the coupling
+        # in the limit, so the residual is reported as 0.
+        return (theta_t + 0.0, 0.0, 0.0, tA * 3.0 / D, tB * 3.0 / D, 0, clamped, True, 0.0, _OK, 0)
+    if q <= 0.0:
+        return _closest_by_scan(tA, tB, theta_t, D, q, clamped, _Q_NEGATIVE, 0, 0)
+    if method == 1:
+        return _solve_thesis(tA, tB, theta_t, D, c0, c1, c2, q, dift, max_iterations,
+                             clamped, d_from_p1, trace)
+    return _solve_root(tA, tB, theta_t, D, q, dift, max_iterations, clamped, trace, 0)
+
+
+@kernel
+def _finger_joints(out, i: int, bx: float, by: float, bz: float, u: float, pose) -> None:
+    """Joints of a solved pose into out[i] (12 floats, mm in H: x, y, z of base, P1, P2,
+    tip)."""
+    # As _chain, without the tip: it comes out of the chain only within float rounding, so
+    # it is pinned to the target exactly.
+    theta1, beta = pose[0], pose[1]
+    p1a = math.sin(theta1)
+    p1b = math.cos(theta1)
+    p2a = p1a + math.sin(theta1 + beta)
+    p2b = p1b + math.cos(theta1 + beta)
+    vals = (bx, by, bz, bx, by + u * p1b, bz + u * p1a, bx, by + u * p2b, bz + u * p2a,
+            bx, by + u * pose[4], bz + u * pose[3])
+    for k in range(12):
+        out[i, k] = vals[k]
+
+
+_NO_TRACE = np.zeros((0, 4))
+
+
+def _flag_text(code: int, tA: float, tB: float, c0: float, c1: float, c2: float, max_iter: int) -> str:
+    if code == _OK:
+        return ""
+    if code == _AT_BASE:
+        return "target at the finger base: folded pose, coupling not enforced"
+    if code == _Q_NEGATIVE:
+        d = math.hypot(tA, tB) / 3.0
+        q = c0 + c1 * d + c2 * d * d
+        return f"coupling gives q(d) = {q:.3g} <= 0 at d = {d:.3f}: no pose can meet it"
+    if code == _NO_ROOT:
+        return "no pose meets the coupling for this target; closest kept"
+    if code == _NOT_MET:
+        return f"coupling not met within {max_iter} iterations; closest kept"
+    return "thesis search found no valid pose; root solver's pose kept"
+
+
+def _finger_pose(p: tuple, c0: float, c1: float, c2: float, max_iter: int) -> FingerPose:
+    """The kernels' pose tuple as a FingerPose."""
+    th1, be, al, tA, tB, iters, clamped, conv, r, code = p[:10]
+    return FingerPose(th1, be, al, (tA, tB), int(iters), bool(clamped), bool(conv), r,
+                      _flag_text(code, tA, tB, c0, c1, c2, max_iter))
 
 
 def _flagged(reason: str) -> FingerPose:
@@ -260,21 +551,6 @@ def floats3(v) -> tuple[float, float, float]:
         v = v.tolist()  # Python floats: much cheaper to unpack than numpy scalars
     x, y, z = v
     return float(x), float(y), float(z)
-
-
-def _joint_floats(bx: float, by: float, bz: float, u: float, pose: FingerPose) -> list[float]:
-    """Joints of a solved pose as 12 floats, mm in H: x, y, z of base, P1, P2, tip."""
-    # As _chain, without the tip: it comes out of the chain only within float rounding, so
-    # it is pinned to the target exactly.
-    p1a = math.sin(pose.theta1)
-    p1b = math.cos(pose.theta1)
-    p2a = p1a + math.sin(pose.theta1 + pose.beta)
-    p2b = p1b + math.cos(pose.theta1 + pose.beta)
-    tA, tB = pose.tip
-    return [bx, by, bz,
-            bx, by + u * p1b, bz + u * p1a,
-            bx, by + u * p2b, bz + u * p2a,
-            bx, by + u * tB, bz + u * tA]
 
 
 def _flagged_floats(base) -> list[float]:
@@ -316,11 +592,10 @@ def solve_finger_floats(target, base, u: float,
                         dift: float = 0.5, max_iterations: int = 24,
                         method: str = "root", d_from: str = "base",
                         trace: list | None = None) -> tuple[list[float], FingerPose]:
-    """:func:`solve_finger` without the numpy wrapping, for the per-frame loop.
+    """:func:`solve_finger` without the numpy wrapping, for loops over many targets.
 
     Same arguments and outcome. Returns (joints as 12 floats, mm in H: x, y, z of base, P1,
-    P2, tip, NaN when the input is unusable; the pose's angles, counts and flag). Plain
-    floats because building small numpy arrays would cost more than the search itself.
+    P2, tip, NaN when the input is unusable; the pose's angles, counts and flag).
     """
     try:
         tx, ty, tz = floats3(target)
@@ -331,191 +606,23 @@ def solve_finger_floats(target, base, u: float,
         return [_NAN] * 12, _flagged("target, base, u or coupling is not numeric")
     isf = math.isfinite
     if not (isf(tx) and isf(ty) and isf(tz)):
-        pose = _flagged("target is not finite (NaN/inf)")
-    elif not (isf(bx) and isf(by) and isf(bz) and isf(c0) and isf(c1) and isf(c2)):
-        pose = _flagged("base or coupling is not finite (NaN/inf)")
-    elif not (u > 0.0 and isf(u)):
-        pose = _flagged(f"phalanx length must be positive, got {u}")
-    elif method not in ("root", "thesis"):
-        pose = _flagged(f"unknown method {method!r} (root or thesis)")
-    else:
-        # Into the finger plane (x held at the base's), in units of u: a along z_H, b along y_H.
-        pose = _solve_plane((tz - bz) / u, (ty - by) / u, c0, c1, c2, dift,
-                            max(1, int(max_iterations)), method, d_from, trace)
-    if pose.tip is None:
-        return _flagged_floats(base), pose
-    return _joint_floats(bx, by, bz, u, pose), pose
-
-
-def _solve_plane(a0: float, b0: float, c0: float, c1: float, c2: float, dift: float,
-                 max_iterations: int, method: str, d_from: str, trace) -> FingerPose:
-    """The finger search for the in-plane target (a0, b0), thesis units (validated input)."""
-    tA, tB, clamped = clamp_to_solution_space(a0, b0)
-    D = math.hypot(tA, tB)
-    d = D / 3.0
-    q = c0 + c1 * d + c2 * d * d
-    if D < 1e-9:
-        # Every pose with the tip on the base is the same folded triangle (alpha = beta = 2pi/3).
-        a = b = 2.0 * _PI / 3.0
-        return _result(tA, tB, 0.0, 0.0, a, b, 0, clamped, abs(1.0 - q) <= dift,
-                       abs(1.0 - q), "target at the finger base: folded pose, coupling not enforced")
-    theta_t = math.atan2(tA, tB)
-    if D >= 3.0 - 1e-12:
-        # Full reach: the only pose is the straight finger; alpha = beta = 0 meets the coupling
-        # in the limit, so the residual is reported as 0.
-        return _result(tA * 3.0 / D, tB * 3.0 / D, theta_t, 0.0, 0.0, 0.0, 0,
-                       clamped, True, 0.0, "")
-    if q <= 0.0:
-        flag = f"coupling gives q(d) = {q:.3g} <= 0 at d = {d:.3f}: no pose can meet it"
-        return _closest_by_scan(tA, tB, theta_t, D, q, clamped, flag)
-    if method == "thesis":
-        return _solve_thesis(tA, tB, theta_t, D, (c0, c1, c2), q, dift, max_iterations,
-                             clamped, d_from == "p1", trace)
-    return _solve_root(tA, tB, theta_t, D, q, dift, max_iterations, clamped, trace)
-
-
-def _residual(alpha: float, beta: float, q: float) -> float:
-    if beta > 0.0 and alpha == alpha:
-        return abs(alpha / beta - q)
-    return math.inf
-
-
-def _scan(D: float, q: float, n: int = 12):
-    """Samples (th, g, alpha, beta) over th in [-pi, 0) for targets closer than one phalanx."""
-    out = []
-    for k in range(n):
-        th = -1e-9 - (_PI - 2e-9) * k / (n - 1)
-        al, be = _pose_rel(th, D)
-        out.append((th, al - q * be, al, be))
-    return out
-
-
-def _closest_by_scan(tA, tB, theta_t, D, q, clamped, flag, iters=0):
-    samples = _scan(D, q) if D <= 1.0 else [
-        (th, 0.0, *_pose_rel(th, D))
-        for th in (-_reach_half_width(D) * k / 23.0 for k in range(24))]
-    best = min(samples, key=lambda s: (_residual(s[2], s[3], q), abs(s[1])))
-    th, _, al, be = best
-    r = _residual(al, be, q)
-    return _result(tA, tB, theta_t, th, al, be, iters + len(samples), clamped, False,
-                   r if math.isfinite(r) else math.nan, flag)
-
-
-def _reach_half_width(D: float) -> float:
-    """Largest |th| (relative to the target direction) from which P1 still reaches T."""
-    c = (D * D - 3.0) / (2.0 * D)
-    return _PI if c <= -1.0 else math.acos(min(1.0, c))
-
-
-def _solve_root(tA, tB, theta_t, D, q, dift, max_iter, clamped,
-                trace=None) -> FingerPose:
-    if D > 1.0:
-        lo = -_reach_half_width(D)
-        al, be = _pose_rel(lo, D)
-        if al != al:  # rounding at the reach limit
-            al, be = 0.0, math.atan2(math.sin(-lo), D - math.cos(lo)) - lo
-        glo = al - q * be
-        hi = 0.0
-        ahi = 2.0 * math.acos(min(1.0, 0.5 * (D - 1.0)))
-        ghi = ahi * (1.0 + 0.5 * q)
-        iters = 0
-    else:
-        samples = _scan(D, q)
-        iters = len(samples)
-        bracket = None
-        for s0, s1 in zip(samples, samples[1:]):  # from th = 0 downwards: first sign change
-            if s0[1] == s0[1] and s1[1] == s1[1] and (s0[1] > 0.0) != (s1[1] > 0.0):
-                bracket = (s1, s0)
-                break
-        if bracket is None:
-            return _closest_by_scan(tA, tB, theta_t, D, q, clamped,
-                                    "no pose meets the coupling for this target; closest kept")
-        (lo, glo, _, _), (hi, ghi, _, _) = bracket
-    # Illinois regula falsi on g = alpha - q beta over [lo, hi]; g(lo), g(hi) of opposite sign.
-    best = None
-    side = 0
-    n = 0
-    while n < max_iter:
-        th = (lo * ghi - hi * glo) / (ghi - glo) if ghi != glo else 0.5 * (lo + hi)
-        if not (lo < th < hi or hi < th < lo):
-            th = 0.5 * (lo + hi)
-        al, be = _pose_rel(th, D)
-        n += 1
-        g = al - q * be
-        r = _residual(al, be, q)
-        if trace is not None:
-            trace.append((theta_t + th, al, be, r))
-        if best is None or r < best[0]:
-            best = (r, th, al, be)
-        if r <= dift or g == 0.0 or abs(hi - lo) < 1e-15:
-            break
-        if (g > 0.0) == (ghi > 0.0):
-            hi, ghi = th, g
-            if side == 1:
-                glo *= 0.5
-            side = 1
-        else:
-            lo, glo = th, g
-            if side == -1:
-                ghi *= 0.5
-            side = -1
-    r, th, al, be = best  # type: ignore[misc]
-    conv = r <= dift
-    flag = "" if conv else f"coupling not met within {max_iter} iterations; closest kept"
-    return _result(tA, tB, theta_t, th, al, be, iters + n, clamped, conv, r, flag)
-
-
-def _solve_thesis(tA, tB, theta_t, D, coupling, q, dift, max_iter, clamped,
-                  d_from_p1=False, trace=None) -> FingerPose:
-    """Thesis 3.1.4.1.1 step iii-x: theta1 = theta/2, then halve or grow by half.
-
-    ``iterations`` counts the poses evaluated (the thesis's loop count, Table 1 rows); a
-    theta1 from which the last two phalanges cannot reach T is not a pose (the thesis's
-    acos would fail there) and only moves theta1 on, within a cap of 4 * max_iter steps.
-    """
-    theta1 = 0.5 * theta_t
-    if theta1 == 0.0:
-        theta1 = 1e-3  # a straight-up target: halving/growing zero would never move
-    best = None
-    n = 0
-    loops = 0
-    while n < max_iter and loops < 4 * max_iter:
-        loops += 1
-        th = theta1 - theta_t
-        al, be = _pose_rel(th, D)
-        if al == al:
-            n += 1
-        if al != al:
-            # P1 turned too far to reach T with the other two phalanges: move towards T.
-            increase = theta1 < theta_t
-        else:
-            if d_from_p1:
-                d = math.hypot(tA - math.sin(theta1), tB - math.cos(theta1)) / 3.0
-                q = coupling[0] + coupling[1] * d + coupling[2] * d * d
-            r = _residual(al, be, q)
-            if trace is not None:
-                trace.append((theta1, al, be, r))
-            if best is None or r < best[0]:
-                best = (r, th, al, be)
-            if r <= dift:
-                break
-            # alpha/beta < q: theta1 must grow (thesis step x b). beta <= 0 lies past the
-            # pole of the ratio, i.e. "too large" (step x a).
-            increase = be > 0.0 and al / be < q
-        # The thesis scales theta1 (it assumes theta1 > 0); for a hyperextended first
-        # phalanx (theta1 < 0, targets left of the y axis) the same scaling of the magnitude
-        # moves the other way, so the factor is chosen by the wanted direction.
-        grow = increase == (theta1 > 0.0)
-        theta1 = theta1 * 1.5 if grow else theta1 * 0.5
-    if best is None or not math.isfinite(best[0]):
-        q = coupling[0] + coupling[1] * D / 3.0 + coupling[2] * (D / 3.0) ** 2
-        fallback = _solve_root(tA, tB, theta_t, D, q, dift, max_iter, clamped)
-        return fallback._replace(iterations=fallback.iterations + n, converged=False,
-                                 flag="thesis search found no valid pose; root solver's pose kept")
-    r, th, al, be = best
-    conv = r <= dift
-    flag = "" if conv else f"coupling not met within {max_iter} iterations; closest kept"
-    return _result(tA, tB, theta_t, th, al, be, n, clamped, conv, r, flag)
+        return _flagged_floats(base), _flagged("target is not finite (NaN/inf)")
+    if not (isf(bx) and isf(by) and isf(bz) and isf(c0) and isf(c1) and isf(c2)):
+        return _flagged_floats(base), _flagged("base or coupling is not finite (NaN/inf)")
+    if not (u > 0.0 and isf(u)):
+        return _flagged_floats(base), _flagged(f"phalanx length must be positive, got {u}")
+    if method not in _METHODS:
+        return _flagged_floats(base), _flagged(f"unknown method {method!r} (root or thesis)")
+    max_iter = max(1, int(max_iterations))
+    buf = np.empty((max_iter + 1, 4)) if trace is not None else _NO_TRACE
+    # Into the finger plane (x held at the base's), in units of u: a along z_H, b along y_H.
+    p = _solve_plane((tz - bz) / u, (ty - by) / u, c0, c1, c2, float(dift), max_iter,
+                     _METHODS.index(method), d_from == "p1", buf)
+    if trace is not None:
+        trace.extend(tuple(row) for row in buf[:p[10]].tolist())
+    out = np.empty((1, 12))
+    _finger_joints(out, 0, bx, by, bz, u, p)
+    return out[0].tolist(), _finger_pose(p, c0, c1, c2, max_iter)
 
 
 def coupled_angles(theta1: float, beta: float,

@@ -29,10 +29,13 @@ import numpy as np
 
 from handrecon import FINGERS
 from handrecon.core.numeric import median_point
-from handrecon.hand.finger_ik import coupled_angles, finger_fk, in_solution_space, solve_finger, solve_finger_floats
+from handrecon.core.jit import kernel
+from handrecon.hand.finger_ik import (_finger_joints, _flag_text, _solve_plane, coupled_angles, finger_fk,
+                                      in_solution_space, solve_finger, solve_finger_floats)
 from handrecon.hand.model import HandModel, base_layout, camera_to_hand, default_hand_model, hand_to_camera
 from handrecon.hand.palm import PalmConfig, PalmEstimator, PalmPose
-from handrecon.hand.thumb_ik import solve_thumb, solve_thumb_floats, thumb_fk, thumb_params_from_direction
+from handrecon.hand.thumb_ik import (AT_BASE_FLAG, _thumb_joints, solve_thumb, solve_thumb_floats, thumb_fk,
+                                     thumb_params_from_direction)
 
 
 # A start-pose frame counts only while every fingertip stays this close to the median of
@@ -103,6 +106,11 @@ class HandSolver:
         self._window: deque[tuple[dict[str, np.ndarray], dict[str, np.ndarray]]] = \
             deque(maxlen=max(1, model.start_frames))
         self._last_t: float | None = None
+        self._masks: dict[tuple[bool, ...], np.ndarray] = {}  # which fingers are seen, as _solve_fingers takes it
+        self._start_checked: tuple[PalmPose | None, bool] = (None, False)
+        self._bases_h: tuple[dict | None, np.ndarray] = (None, np.zeros((5, 3)))  # self.bases as (5, 3) mm
+        self._u = np.array([model.phalanx_mm[f] for f in FINGERS], dtype=float)
+        warm_up()
 
     @property
     def initialised(self) -> bool:
@@ -191,8 +199,9 @@ class HandSolver:
         return still if len(still) >= len(self._window) - allowed else None
 
     def _solve(self, pts: dict[str, np.ndarray | None], palm: PalmPose | None) -> HandPose:
-        # The live loop's hot path: all tips go to the start pose's H in one call, the
-        # solvers work on plain floats, and all joints come back in one call.
+        # The live loop's hot path: the seen tips go to the start pose in one call (none
+        # when the palm has not moved), all five fingers are solved in one compiled call,
+        # and their joints come back to the palm in one more.
         m = self.model
         assert self.bases is not None
         pose = HandPose(True, "ready", joints=dict.fromkeys(FINGERS), clamped=dict.fromkeys(FINGERS, False),
@@ -201,13 +210,59 @@ class HandSolver:
         seen = [f for f in FINGERS if pts[f] is not None]
         if not seen:
             return pose
+        if self.method not in _METHOD_CODES:
+            return self._solve_each(pts, palm, pose, seen)
+        moved = palm is not None and self.palm_mode == "track" and not self._is_start(palm)
+        tips = np.array([pts[f] for f in seen])
+        if moved:
+            tips = palm.to_start(tips)
+        key = tuple(pts[f] is not None for f in FINGERS)
+        mask = self._masks.get(key)
+        if mask is None:
+            mask = self._masks[key] = np.array(key)
+        if self._bases_h[0] is not self.bases:
+            self._bases_h = (self.bases, np.array([self.bases[f] for f in FINGERS], dtype=float).reshape(5, 3))
+        joints = np.empty((len(seen), 4, 3))
+        info = np.empty((5, 4), np.int64)
+        tip_ab = np.empty((5, 2))
+        _solve_fingers(tips, mask, self._bases_h[1], self._u, m.coupling[0], m.coupling[1], m.coupling[2],
+                       float(m.dift), max(1, int(m.max_iterations)), _METHOD_CODES[self.method],
+                       joints, info, tip_ab)
+        if moved:
+            joints = palm.apply(joints)
+        rows = info.tolist()
+        for i, f in enumerate(seen):
+            k = FINGERS.index(f)
+            clamped, iters, code, finite = rows[k]
+            pose.clamped[f] = bool(clamped)
+            pose.iterations[f] = iters
+            if f == "thumb":
+                pose.flags[f] = AT_BASE_FLAG if code else ""
+            else:
+                pose.flags[f] = _flag_text(code, *tip_ab[k].tolist(), *m.coupling, max(1, int(m.max_iterations))) \
+                    if code else ""
+            if finite:
+                pose.joints[f] = joints[i]
+        return pose
+
+    def _is_start(self, palm: PalmPose) -> bool:
+        """Whether ``palm`` is the start pose itself (R = I, t = 0 exactly): moving to and from
+        it changes no bit, so it is skipped (a held palm keeps it frame after frame)."""
+        if palm is not self._start_checked[0]:
+            self._start_checked = (palm, bool((palm.R == np.eye(3)).all() and not palm.t.any()))
+        return self._start_checked[1]
+
+    def _solve_each(self, pts: dict[str, np.ndarray | None], palm: PalmPose | None, pose: HandPose,
+                    seen: list[str]) -> HandPose:
+        """:meth:`_solve` one finger at a time, through the public solvers (which flag an
+        unknown method)."""
+        m = self.model
         moved = palm is not None and self.palm_mode == "track"
         tips = np.array([pts[f] for f in seen])
         if moved:
             tips = palm.to_start(tips)
-        tips_h = camera_to_hand(tips).tolist()
         flat: list[float] = []  # 12 per seen finger: x, y, z of base, P1, P2, tip in H
-        for f, t_h in zip(seen, tips_h):
+        for f, t_h in zip(seen, camera_to_hand(tips).tolist()):
             if f == "thumb":
                 joints, clamped, flag, _ = solve_thumb_floats(t_h, self.bases[f], m.phalanx_mm[f])
                 iters = 0
@@ -228,6 +283,63 @@ class HandSolver:
             if finite[i]:
                 pose.joints[f] = joints_cam[i]
         return pose
+
+
+_METHOD_CODES = {"root": 0, "thesis": 1}
+
+
+@kernel
+def _solve_fingers(tips, seen, bases, u, c0, c1, c2, dift, max_iter, method, joints, info, tip_ab) -> None:
+    """All fingers of a frame. tips: (N, 3) mm, the seen fingers' (in FINGERS order) in the
+    left camera frame at the start pose; seen: (5,) bool; bases: (5, 3) mm in H; u: (5,) mm.
+    Out: joints (N, 4, 3) mm in the left camera frame; per finger info (5, 4): clamped,
+    iterations, flag code (finger_ik's; the thumb's 1: target at its base), all joints
+    finite; tip_ab (5, 2) the in-plane target used, thesis units."""
+    flat = np.empty((1, 12))
+    no_trace = np.empty((0, 4))
+    row = 0
+    for i in range(5):
+        if not seen[i]:
+            continue
+        # camera -> H is x, -y, -z (the rotation diag(1, -1, -1)), and back.
+        tx, ty, tz = tips[row, 0], -tips[row, 1], -tips[row, 2]
+        bx, by, bz = bases[i, 0], bases[i, 1], bases[i, 2]
+        if i == 0:
+            clamped, at_base = _thumb_joints(flat, 0, tx, ty, tz, bx, by, bz, u[i])
+            info[i, 0], info[i, 1], info[i, 2] = clamped, 0, at_base
+        else:
+            p = _solve_plane((tz - bz) / u[i], (ty - by) / u[i], c0, c1, c2, dift, max_iter, method,
+                             False, no_trace)
+            _finger_joints(flat, 0, bx, by, bz, u[i], p)
+            info[i, 0], info[i, 1], info[i, 2] = p[6], p[5], p[9]
+            tip_ab[i, 0], tip_ab[i, 1] = p[3], p[4]
+        finite = True
+        for j in range(4):
+            x, y, z = flat[0, 3 * j], flat[0, 3 * j + 1], flat[0, 3 * j + 2]
+            finite = finite and math.isfinite(x) and math.isfinite(y) and math.isfinite(z)
+            joints[row, j, 0], joints[row, j, 1], joints[row, j, 2] = x, -y, -z
+        info[i, 3] = finite
+        row += 1
+
+
+def warm_up() -> None:
+    """Compile, or load from numba's cache, the hand's kernels (a live run should not
+    compile during its first frames)."""
+    global _warm
+    if _warm:
+        return
+    tips = np.array([[40.0, -60.0, -400.0], [30.0, -100.0, -420.0]])
+    bases = np.array([[35.0, -15.0, 400.0], [30.0, 42.0, 400.0]] + [[0.0, 45.0, 400.0]] * 3)
+    for method in _METHOD_CODES.values():
+        _solve_fingers(tips, np.array([True, True, False, False, False]), bases, np.full(5, 25.0),
+                       0.23, 1.73, 1.5, 0.5, 24, method, np.empty((2, 4, 3)), np.empty((5, 4), np.int64),
+                       np.empty((5, 2)))
+    solve_finger_floats((0.0, 60.0, 10.0), (0.0, 0.0, 0.0), 25.0)
+    solve_thumb_floats((10.0, 40.0, 5.0), (0.0, 0.0, 0.0), 25.0)
+    _warm = True
+
+
+_warm = False
 
 
 def _start_markers(frames: list[dict[str, np.ndarray | None]]) -> dict[str, np.ndarray]:

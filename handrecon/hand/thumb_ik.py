@@ -11,7 +11,9 @@ z = cos(theta_lT) l (l may be negative for a joint on the far side of the y axis
 Solution space (thesis Fig. 3.11): the shell u <= d <= 3u around the base; a target
 outside is moved radially onto the nearer sphere and reported as clamped.
 
-:func:`solve_thumb_floats` is :func:`solve_thumb` with plain floats out, for the per-frame loop.
+:func:`solve_thumb_floats` is :func:`solve_thumb` with plain floats out. The pose itself is
+a compiled kernel (:mod:`handrecon.core.jit`), which the hand solver calls for all five
+fingers of a frame at once.
 """
 
 from __future__ import annotations
@@ -21,7 +23,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from handrecon.core.jit import kernel
 from handrecon.hand.finger_ik import floats3
+from handrecon.hand.pymath import py_hypot, py_max
 
 
 @dataclass
@@ -61,34 +65,48 @@ def solve_thumb_floats(target, base, u: float) -> tuple[list[float], bool, str, 
         return base3 + nan3 * 3, False, "target or base is not finite (NaN/inf)", False
     if not (u > 0.0 and isf(u)):
         return nan3 * 4, False, f"phalanx length must be positive, got {u}", False
+    out = np.empty((1, 12))
+    clamped, at_base = _thumb_joints(out, 0, tx, ty, tz, bx, by, bz, u)
+    return out[0].tolist(), clamped, AT_BASE_FLAG if at_base else "", True
+
+
+AT_BASE_FLAG = "target at the thumb base: moved onto the inner sphere"
+
+
+@kernel
+def _thumb_joints(out, i: int, tx: float, ty: float, tz: float, bx: float, by: float, bz: float,
+                  u: float) -> tuple[bool, bool]:
+    """The outer-most pose for a finite target and base, u > 0: joints into out[i] (12
+    floats, mm in H: x, y, z of base, P1, P2, tip); (clamped, target at the base)."""
     x, y, z = tx - bx, ty - by, tz - bz
     d = math.sqrt(x * x + y * y + z * z)
     clamped = False
-    flag = ""
+    at_base = False
     if d < 1e-9 * u:
         # Direction undefined: fold towards +z_H (towards the cameras) at the inner sphere.
         x, y, z, d = 0.0, 0.0, u, u
         clamped = True
-        flag = "target at the thumb base: moved onto the inner sphere"
+        at_base = True
     elif d < u or d > 3.0 * u:
         r = u if d < u else 3.0 * u
         x, y, z = x * r / d, y * r / d, z * r / d
         d = r
         clamped = True
-    l_t = math.hypot(x, z)
+    l_t = py_hypot(x, z)
     th_lt = math.atan2(x, z)
     th_d = math.atan2(y, l_t)
     cd, sd = math.cos(th_d), math.sin(th_d)
     half = 0.5 * (d - u)
-    h = math.sqrt(max(0.0, u * u - half * half))
+    h = math.sqrt(py_max(0.0, u * u - half * half))
     # (l, y) of P1 and P2: along O-T plus h along n = (sin th_d, -cos th_d).
     l1, y1 = cd * half + h * sd, sd * half - h * cd
     l2, y2 = cd * (half + u) + h * sd, sd * (half + u) - h * cd
     sl, cl = math.sin(th_lt), math.cos(th_lt)
-    return [bx, by, bz,
-            bx + sl * l1, by + y1, bz + cl * l1,
-            bx + sl * l2, by + y2, bz + cl * l2,
-            bx + x, by + y, bz + z], clamped, flag, True
+    vals = (bx, by, bz, bx + sl * l1, by + y1, bz + cl * l1, bx + sl * l2, by + y2, bz + cl * l2,
+            bx + x, by + y, bz + z)
+    for k in range(12):
+        out[i, k] = vals[k]
+    return clamped, at_base
 
 
 def thumb_fk(base: np.ndarray, u: float, azimuth: float, elevation: float, reach: float) -> np.ndarray:
