@@ -24,7 +24,7 @@ Gauss-Newton step on the cost below; ``iterations`` steps, eight when re-acquiri
     beyond;
   - **no MCP hyperextension**: the coupled pose that reaches a finger's tip must not bend
     its first joint backwards by more than ``mcp_tolerance_rad``: the tip's distance
-    beyond the curve of poses that bend it back that far (:class:`_McpBound`);
+    beyond the curve of poses that bend it back that far (:class:`handrecon.hand.palm_residuals.McpBound`);
   - **palm markers**: each measured palm marker against its start-pose position moved
     by the pose.
   Residuals are Huber-weighted (``huber_sigmas``) and a tip or marker off by more than
@@ -52,8 +52,6 @@ but the roll about their line; three make the pose exact.
 
 from __future__ import annotations
 
-import bisect
-import functools
 import math
 from collections import deque
 from dataclasses import dataclass
@@ -62,8 +60,8 @@ from typing import Mapping
 import numpy as np
 
 from handrecon import FINGERS
-from handrecon.hand.finger_ik import clamp_to_solution_space, coupled_angles, finger_fk, in_solution_space
 from handrecon.hand.model import HandModel
+from handrecon.hand.palm_residuals import PARAMS, McpBound, palm_residuals
 from handrecon.hand.palm_pose import (START_AXES, PalmPose, _skew, palm_record_problem, rotation_from_vector,
                                       rotation_vector)
 
@@ -115,69 +113,6 @@ class PalmConfig:
     dt_s: float = 1.0 / 30.0
 
 
-class _McpBound:
-    """How far a finger's tip lies beyond the poses that bend its first joint back by tol.
-
-    The coupled pose's shape depends only on its reach D = |tip - base| / u (thesis
-    units), so its first joint's angle is theta1 = atan2(a, b) - psi(D), with psi(D) the
-    tip's direction from the first phalanx (tabulated from the coupling). The distance
-    beyond the level curve theta1 = -tol is taken to first order, (-tol - theta1) / |grad
-    theta1|: near full reach psi rises steeply, so a straight finger shortened by noise is
-    "hyperextended" by a large angle but by a tiny distance, which is what is penalised.
-    """
-
-    def __init__(self, coupling, tol: float) -> None:
-        self.D, self.psi = _psi_table(tuple(float(c) for c in coupling))
-        self.d_min = self.D[0]
-        self.tol = tol
-
-    def theta1(self, a: float, b: float) -> tuple[float, float, float] | None:
-        """(theta1, d theta1 / da, d theta1 / db) of the coupled pose reaching (a, b), or
-        None outside the table (folded or out of reach)."""
-        D = math.hypot(a, b)
-        if not (self.d_min < D <= 3.0):
-            return None
-        Ds, ps = self.D, self.psi
-        i = min(max(bisect.bisect_left(Ds, D), 1), len(Ds) - 1)
-        d0, d1 = Ds[i - 1], Ds[i]
-        slope = (ps[i] - ps[i - 1]) / (d1 - d0) if d1 > d0 else 0.0
-        psi = ps[i - 1] + (D - d0) * slope
-        D2 = D * D
-        return (math.atan2(a, b) - psi, b / D2 - slope * a / D, -a / D2 - slope * b / D)
-
-    def beyond(self, a: float, b: float) -> tuple[float, float, float] | None:
-        """(distance, unit direction (a, b) of growing violation) of a tip bending its first
-        joint back by more than tol, thesis units; None when it does not."""
-        t = self.theta1(a, b)
-        if t is None or t[0] >= -self.tol:
-            return None
-        th, ga, gb = t
-        n = math.hypot(ga, gb)
-        if n < 1e-12:
-            return None
-        return (-self.tol - th) / n, -ga / n, -gb / n
-
-
-@functools.lru_cache(maxsize=8)
-def _psi_table(coupling: tuple[float, float, float]) -> tuple[list[float], list[float]]:
-    """(D ascending, psi) of the coupled poses with theta1 = 0, beta over 0-2.2 rad (D falls
-    monotonically to ~0.6 there): ~0.1 s, so once per coupling."""
-    Ds, psis = [], []
-    for k in range(241):
-        t1, be, al = coupled_angles(0.0, 2.2 * k / 240.0, coupling)
-        tip = finger_fk(np.zeros(3), 1.0, t1, be, al)[3]
-        Ds.append(math.hypot(tip[1], tip[2]))
-        psis.append(math.atan2(tip[2], tip[1]))
-    order = sorted(range(len(Ds)), key=Ds.__getitem__)
-    return [Ds[i] for i in order], [psis[i] for i in order]
-
-
-def _row(qx: float, qy: float, qz: float, dx: float, dy: float, dz: float) -> list[float]:
-    """Jacobian row over (rotation vector, pivot shift) of a residual whose gradient with
-    respect to the tip's start-pose position is R^T q, the tip d from the pivot: (q x d, -q)."""
-    return [qy * dz - qz * dy, qz * dx - qx * dz, qx * dy - qy * dx, -qx, -qy, -qz]
-
-
 class PalmEstimator:
     """Start-pose state and the current palm pose (see the module docstring).
 
@@ -192,7 +127,9 @@ class PalmEstimator:
         self.config = config or PalmConfig()
         #: 3 u_f, the straight finger's reach from base to tip, mm.
         self.reach: dict[str, float] = {f: 3.0 * model.phalanx_mm[f] for f in FINGERS}
-        self._mcp = _McpBound(model.coupling, self.config.mcp_tolerance_rad)
+        self._mcp = McpBound(model.coupling, self.config.mcp_tolerance_rad)
+        self._params = np.array([float(getattr(self.config, k)) for k in PARAMS])
+        self._u = np.array([model.phalanx_mm[f] for f in FINGERS], float)
         self.reset()
 
     # ------------------------------------------------------------------ start pose
@@ -222,6 +159,8 @@ class PalmEstimator:
         self._c0 = np.mean([self._B0[f] for f in FINGERS], axis=0)
         self._B0rel = {f: tuple((b - self._c0).tolist()) for f, b in self._B0.items()}
         self._M0f = {n: tuple((p - self._c0).tolist()) for n, p in self._M0.items()}
+        self._B0rel_a = np.array([self._B0rel[f] for f in FINGERS], float)
+        self._M0f_a = np.array(list(self._M0f.values()), float).reshape(-1, 3)
         self._levers0 = np.array([self._B0[f] - self._c0 for f in FINGERS])
         self._lever_max = float(np.linalg.norm(self._levers0, axis=1).max())
         self._R = np.eye(3)
@@ -305,10 +244,9 @@ class PalmEstimator:
         self._sigma = self._sigma_bound
         if not meas[2]:
             # Fingertips only: keep the pose while the tips agree with it within noise.
-            r, _, _, kind, n_used, n_rej = self._residuals(self._R, self._c, meas)
+            _, _, _, _, n_used, n_rej, nis, bound = self._residuals(self._R, self._c, meas)
             self._lost = self._lost + 1 if (n_used == 0 and n_rej > 0) else 0
-            nis, bound = self._hold_test(r, kind)
-            if nis is not None:
+            if nis == nis:  # NaN: no plane was used
                 self._nis.append(nis)
             if (self._lost < cfg.reacquire_frames and not bound
                     and (not self._nis or sum(self._nis) / len(self._nis) < cfg.hold_nis)):
@@ -343,7 +281,7 @@ class PalmEstimator:
             r, rows, w = (first if it == 0 and not reacquire else self._residuals(R, c, meas, gate=not reacquire))[:3]
             H = lam.copy()
             g = lam @ x
-            if r:
+            if len(r):
                 J = np.array(rows)
                 JW = J.T * np.array(w)
                 H[:6, :6] += JW @ J
@@ -356,7 +294,7 @@ class PalmEstimator:
             c = c0 + R0 @ x[3:6]
             if float(np.abs(step[:6]).max()) < 1e-5:
                 break
-        self._markers_used = len(meas[2])
+        self._markers_used = meas[2]
         self._R, self._c = R, c
         self._w = w0 + x[6:9]
         self._v = v0 + x[9:12]
@@ -411,20 +349,23 @@ class PalmEstimator:
         self._model_cache[key] = (F, Q)
         return F, Q
 
-    def _measurements(self, tips, markers):
-        """(four-finger tips [(finger, (x, y, z))], thumb tip (x, y, z) or None, palm markers
-        [(name, (x, y, z))]) as floats; missing and non-finite values dropped."""
-        four = [(f, p) for f in FOUR if (p := _point(tips.get(f))) is not None]
-        thumb = _point(tips.get("thumb"))
-        mk = [(n, p) for n in self._M0f if (p := _point(markers.get(n))) is not None]
-        return four, thumb, mk
+    def _measurements(self, tips, markers) -> tuple[np.ndarray, np.ndarray, int]:
+        """(tips (5, 3) mm in FINGERS order, palm markers (M, 3) mm in the start markers'
+        order, how many of those were measured); a missing or non-finite point is a NaN row."""
+        pts = [_point(tips.get(f)) or _NAN3 for f in FINGERS]
+        mk = [_point(markers.get(n)) or _NAN3 for n in self._M0f]
+        return (np.array(pts), np.array(mk).reshape(-1, 3),
+                sum(1 for p in mk if p is not _NAN3))
 
     def _residuals(self, R: np.ndarray, c: np.ndarray, meas, gate: bool = True):
         """At the pose (R, pivot c): residuals (mm), their Jacobian rows over the error
         state in the palm's own axes (rotation vector, pivot shift), weights (1/mm^2,
-        robust), kinds (0: a plane or a marker coordinate, 1: a bound), and how many
-        planes and markers were used / left out beyond ``outlier_mm`` (``gate`` False:
-        none is).
+        robust), kinds (0: a plane or a marker coordinate, 1: a bound), how many planes
+        and markers were used / left out beyond ``outlier_mm`` (``gate`` False: none is),
+        and the held test's statistics: the planes' and markers' mean (Huber-clipped)
+        squared residual over sigma^2 (NaN without any), and whether a bound is broken
+        beyond its margin (a hand that has not moved breaks none: its tips are where its
+        fingers can reach). See :func:`handrecon.hand.palm_residuals.palm_residuals`.
 
         A measured point is taken back to the start pose, L = R^T (X - c) + c0; with
         R -> R Exp(w) and c -> c + R dc, L moves by d x w - dc (d = L - c0), so a residual
@@ -433,120 +374,10 @@ class PalmEstimator:
         far = cfg.outlier_mm if gate else math.inf
         # A bound violated by more than one frame's plausible motion (plus the pose's own
         # uncertainty) is one marker's error, not the palm's: it would drag the in-plane
-        # motion, which nothing else holds (Tukey's biweight on far_b below).
+        # motion, which nothing else holds (Tukey's biweight on far_b).
         far_b = cfg.bound_outlier_mm + 3.0 * self._sigma if gate else math.inf
-        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
-        cx, cy, cz = c.tolist()
-        st, sm, m = cfg.tip_sigma_mm, cfg.marker_sigma_mm, cfg.bound_margin_mm
-        res: list[float] = []
-        rows: list[list[float]] = []
-        sig: list[float] = []
-        kind: list[int] = []
-        used = rej = 0
-        four, thumb, mk = meas
-        ph = self.model.phalanx_mm
-        for f, (tx, ty, tz) in four:
-            ex, ey, ez = tx - cx, ty - cy, tz - cz
-            dx = r00 * ex + r10 * ey + r20 * ez  # d = R^T (X - c)
-            dy = r01 * ex + r11 * ey + r21 * ez
-            dz = r02 * ex + r12 * ey + r22 * ez
-            bx, by, bz = self._B0rel[f]  # the base relative to the pivot
-            lx, ly, lz = dx - bx, dy - by, dz - bz
-            if abs(lx) > far:
-                rej += 1
-                continue
-            used += 1
-            res.append(lx)
-            rows.append([0.0, -dz, dy, -1.0, 0.0, 0.0])  # g = e_x
-            sig.append(st)
-            kind.append(0)
-            u = ph[f]
-            for rr, gy, gz in self._finger_bounds(-lz / u, -ly / u, u):
-                if rr <= far_b:
-                    res.append(rr)
-                    rows.append([gy * dz - gz * dy, gz * dx, -gy * dx, 0.0, -gy, -gz])  # g = (0, gy, gz)
-                    sig.append(st)
-                    kind.append(1)
-        if thumb is not None:
-            tx, ty, tz = thumb
-            ex, ey, ez = tx - cx, ty - cy, tz - cz
-            dx = r00 * ex + r10 * ey + r20 * ez
-            dy = r01 * ex + r11 * ey + r21 * ez
-            dz = r02 * ex + r12 * ey + r22 * ez
-            bx, by, bz = self._B0rel["thumb"]
-            lx, ly, lz = dx - bx, dy - by, dz - bz
-            dd = math.sqrt(lx * lx + ly * ly + lz * lz)
-            u = ph["thumb"]
-            rr = sgn = 0.0
-            if dd > 3.0 * u + m:
-                rr, sgn = dd - 3.0 * u - m, 1.0 / dd
-            elif 1e-9 < dd < u - m:
-                rr, sgn = u - m - dd, -1.0 / dd
-            if sgn and rr <= far_b:
-                gx, gy, gz = sgn * lx, sgn * ly, sgn * lz
-                res.append(rr)
-                rows.append([gy * dz - gz * dy, gz * dx - gx * dz, gx * dy - gy * dx, -gx, -gy, -gz])
-                sig.append(st)
-                kind.append(1)
-        for n, (mx, my, mz) in mk:
-            px, py, pz = self._M0f[n]  # the marker's start position relative to the pivot
-            ex, ey, ez = mx - cx, my - cy, mz - cz
-            # In the palm's axes: p - R^T (M - c); moves by w x p + dc.
-            qx = px - (r00 * ex + r10 * ey + r20 * ez)
-            qy = py - (r01 * ex + r11 * ey + r21 * ez)
-            qz = pz - (r02 * ex + r12 * ey + r22 * ez)
-            if math.sqrt(qx * qx + qy * qy + qz * qz) > far:
-                rej += 1
-                continue
-            used += 1
-            res += [qx, qy, qz]
-            rows += [[0.0, pz, -py, 1.0, 0.0, 0.0], [-pz, 0.0, px, 0.0, 1.0, 0.0], [py, -px, 0.0, 0.0, 0.0, 1.0]]
-            sig += [sm, sm, sm]
-            kind += [0, 0, 0]
-        # Huber: beyond huber_sigmas the weight falls as 1/|r| (the pull stays constant);
-        # bounds also by Tukey's biweight, nothing at far_b.
-        w = []
-        hk = cfg.huber_sigmas
-        for rr, s, kd in zip(res, sig, kind):
-            a = abs(rr)
-            wt = 1.0 if a <= hk * s else hk * s / a
-            if kd == 1 and far_b < math.inf:
-                z = min(1.0, a / far_b)
-                wt *= (1.0 - z * z) ** 2
-            w.append(wt / (s * s))
-        return res, rows, w, kind, used, rej
-
-    def _finger_bounds(self, a: float, b: float, u: float) -> list[tuple[float, float, float]]:
-        """For a finger's tip at (a, b) thesis units from its base: (residual mm, gradient
-        y, z with respect to the tip's start-pose position) of each bound it breaks beyond
-        the margin: its solution space, and its first joint bent back beyond tol."""
-        m = self.config.bound_margin_mm
-        out = []
-        # H's y and z are the camera's -Y and -Z: a = -rel_z / u, b = -rel_y / u, so a
-        # violation growing along (ea, eb) has the gradient (-eb, -ea) in (y, z).
-        if not in_solution_space(a, b):
-            pa, pb, _ = clamp_to_solution_space(a, b)
-            da, db = a - pa, b - pb
-            dist = math.hypot(da, db)
-            if u * dist > m and dist > 1e-12:
-                out.append((u * dist - m, -db / dist, -da / dist))
-        hyper = self._mcp.beyond(a, b)
-        if hyper is not None and u * hyper[0] > m:
-            dist, ea, eb = hyper
-            out.append((u * dist - m, -eb, -ea))
-        return out
-
-    def _hold_test(self, r: list[float], kind: list[int]) -> tuple[float | None, bool]:
-        """The planes' and markers' mean (Huber-clipped) squared residual over sigma^2
-        (None without any), and whether a bound is broken beyond its margin (a hand that
-        has not moved breaks none: its tips are where its fingers can reach)."""
-        s = self.config.tip_sigma_mm
-        k = self.config.huber_sigmas * s
-        planes = [min(abs(x), k) for x, kd in zip(r, kind) if kd == 0]
-        bound = 1 in kind
-        if not planes:
-            return None, bound
-        return sum(x * x for x in planes) / len(planes) / (s * s), bound
+        return palm_residuals(meas[0], meas[1], R, c, self._B0rel_a, self._M0f_a, self._u,
+                              self._mcp.D, self._mcp.psi, self._params, float(far), float(far_b))
 
     def _make_pose(self, R: np.ndarray, c: np.ndarray, P: np.ndarray) -> PalmPose:
         # An upper bound of the bases' uncertainty, cheap, for the bounds' gate:
@@ -557,11 +388,17 @@ class PalmEstimator:
         return PalmPose(R, c - R @ self._c0, P[:6, :6], self._levers0, self.config.max_sigma_mm)
 
 
+_NAN3 = (math.nan, math.nan, math.nan)
+
+
 def _point(p) -> tuple[float, float, float] | None:
     if p is None:
         return None
     try:
         if type(p) is np.ndarray:
+            if p.dtype == np.float64 and p.shape == (3,):
+                x, y, z = p.tolist()  # the tracker's own points: floats already
+                return (x, y, z) if (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)) else None
             p = p.tolist()
         x, y, z = (float(v) for v in p)
     except (TypeError, ValueError):
