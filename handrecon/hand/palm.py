@@ -61,7 +61,7 @@ import numpy as np
 
 from handrecon import FINGERS
 from handrecon.hand.model import HandModel
-from handrecon.hand.palm_residuals import PARAMS, McpBound, palm_residuals
+from handrecon.hand.palm_residuals import PARAMS, McpBound, buffer_rows, palm_residuals
 from handrecon.hand.palm_pose import (START_AXES, PalmPose, _skew, palm_record_problem, rotation_from_vector,
                                       rotation_vector)
 
@@ -70,6 +70,7 @@ __all__ = ["PalmConfig", "PalmEstimator", "PalmPose", "START_AXES", "palm_record
 
 FOUR = FINGERS[1:]
 _EX = np.array([1.0, 0.0, 0.0])
+_AT_REST = np.zeros(3)
 
 
 @dataclass(frozen=True)
@@ -137,6 +138,7 @@ class PalmEstimator:
         """Forget the start pose (``initialised`` False until :meth:`start`)."""
         self._B0: dict[str, np.ndarray] | None = None
         self._M0: dict[str, np.ndarray] = {}
+        self._marker_names: tuple[str, ...] = ()
         self.pose: PalmPose | None = None
         #: True when the last update kept the pose (fingertips only, nothing said it moved).
         self.held = True
@@ -161,6 +163,8 @@ class PalmEstimator:
         self._M0f = {n: tuple((p - self._c0).tolist()) for n, p in self._M0.items()}
         self._B0rel_a = np.array([self._B0rel[f] for f in FINGERS], float)
         self._M0f_a = np.array(list(self._M0f.values()), float).reshape(-1, 3)
+        self._marker_names = tuple(self._M0f)
+        self._res_buf = np.empty((buffer_rows(len(self._M0f)), 9))
         self._levers0 = np.array([self._B0[f] - self._c0 for f in FINGERS])
         self._lever_max = float(np.linalg.norm(self._levers0, axis=1).max())
         self._R = np.eye(3)
@@ -239,12 +243,26 @@ class PalmEstimator:
         markers likewise; returns the new pose (None before :meth:`start`)."""
         if self._B0 is None:
             return None
+        return self.update_points(*self._measurements(tips, palm_markers or {}), dt)
+
+    @property
+    def marker_names(self) -> tuple[str, ...]:
+        """The palm markers seen at the start pose, in :meth:`update_points`' order."""
+        return self._marker_names
+
+    def update_points(self, tips: np.ndarray, marks: np.ndarray, n_marks: int,
+                      dt: float | None = None) -> PalmPose | None:
+        """:meth:`update` on arrays: tips (5, 3) mm in FINGERS order and palm markers (M, 3)
+        mm in :attr:`marker_names` order, a row that was not measured not finite; n_marks:
+        how many markers were measured."""
+        if self._B0 is None:
+            return None
         cfg = self.config
-        meas = self._measurements(tips, palm_markers or {})
+        meas = (tips, marks, n_marks)
         self._sigma = self._sigma_bound
         if not meas[2]:
             # Fingertips only: keep the pose while the tips agree with it within noise.
-            _, _, _, _, n_used, n_rej, nis, bound = self._residuals(self._R, self._c, meas)
+            _, n_used, n_rej, nis, bound = self._residuals(self._R, self._c, meas)
             self._lost = self._lost + 1 if (n_used == 0 and n_rej > 0) else 0
             if nis == nis:  # NaN: no plane was used
                 self._nis.append(nis)
@@ -252,17 +270,16 @@ class PalmEstimator:
                     and (not self._nis or sum(self._nis) / len(self._nis) < cfg.hold_nis)):
                 self.held = True
                 self._markers_used = 0
-                self._w = np.zeros(3)
-                self._v = np.zeros(3)
+                self._w = self._v = _AT_REST  # never changed in place: only replaced
                 return self.pose
         else:
             self._nis.clear()
         self.held = False
         R0, c0, w0, v0, P = self._propagate(self._dt(dt))
         iterations = max(1, cfg.iterations)
-        first = self._residuals(R0, c0, meas)
+        first = self._residual_rows(R0, c0, meas)
         if meas[2]:
-            n_used, n_rej = first[4], first[5]
+            n_used, n_rej = first[3], first[4]
             self._lost = self._lost + 1 if (n_used == 0 and n_rej > 0) else 0
         reacquire = self._lost >= cfg.reacquire_frames
         if reacquire:
@@ -278,14 +295,14 @@ class PalmEstimator:
         Hinv = P
         R, c = R0, c0
         for it in range(iterations):
-            r, rows, w = (first if it == 0 and not reacquire else self._residuals(R, c, meas, gate=not reacquire))[:3]
+            r, rows, w = (first if it == 0 and not reacquire else self._residual_rows(R, c, meas, gate=not reacquire))[:3]
             H = lam.copy()
             g = lam @ x
             if len(r):
-                J = np.array(rows)
-                JW = J.T * np.array(w)
+                J = rows
+                JW = J.T * w
                 H[:6, :6] += JW @ J
-                g[:6] += JW @ np.array(r)
+                g[:6] += JW @ r
             Hinv = np.linalg.inv(H)
             step = Hinv @ g
             x = x - step
@@ -357,15 +374,23 @@ class PalmEstimator:
         return (np.array(pts), np.array(mk).reshape(-1, 3),
                 sum(1 for p in mk if p is not _NAN3))
 
+    def _residual_rows(self, R: np.ndarray, c: np.ndarray, meas, gate: bool = True):
+        """:meth:`_residuals` as fresh arrays: (residuals (n,) mm, Jacobian rows (n, 6),
+        weights (n,) 1/mm^2, used, rejected)."""
+        n, used, rej, _, _ = self._residuals(R, c, meas, gate)
+        out = self._res_buf[:n]
+        return (np.array(out[:, 0]), np.array(out[:, 1:7]), np.array(out[:, 7]), used, rej)
+
     def _residuals(self, R: np.ndarray, c: np.ndarray, meas, gate: bool = True):
-        """At the pose (R, pivot c): residuals (mm), their Jacobian rows over the error
-        state in the palm's own axes (rotation vector, pivot shift), weights (1/mm^2,
-        robust), kinds (0: a plane or a marker coordinate, 1: a bound), how many planes
-        and markers were used / left out beyond ``outlier_mm`` (``gate`` False: none is),
-        and the held test's statistics: the planes' and markers' mean (Huber-clipped)
-        squared residual over sigma^2 (NaN without any), and whether a bound is broken
-        beyond its margin (a hand that has not moved breaks none: its tips are where its
-        fingers can reach). See :func:`handrecon.hand.palm_residuals.palm_residuals`.
+        """At the pose (R, pivot c), into ``self._res_buf``: residuals (mm), their Jacobian
+        rows over the error state in the palm's own axes (rotation vector, pivot shift),
+        weights (1/mm^2, robust), kinds (0: a plane or a marker coordinate, 1: a bound).
+        Returns (how many, how many planes and markers were used / left out beyond
+        ``outlier_mm`` (``gate`` False: none is), the held test's statistics: the planes'
+        and markers' mean (Huber-clipped) squared residual over sigma^2 (NaN without
+        any), and whether a bound is broken beyond its margin (a hand that has not moved
+        breaks none: its tips are where its fingers can reach)). See
+        :func:`handrecon.hand.palm_residuals.palm_residuals`.
 
         A measured point is taken back to the start pose, L = R^T (X - c) + c0; with
         R -> R Exp(w) and c -> c + R dc, L moves by d x w - dc (d = L - c0), so a residual
@@ -377,7 +402,7 @@ class PalmEstimator:
         # motion, which nothing else holds (Tukey's biweight on far_b).
         far_b = cfg.bound_outlier_mm + 3.0 * self._sigma if gate else math.inf
         return palm_residuals(meas[0], meas[1], R, c, self._B0rel_a, self._M0f_a, self._u,
-                              self._mcp.D, self._mcp.psi, self._params, float(far), float(far_b))
+                              self._mcp.D, self._mcp.psi, self._params, float(far), float(far_b), self._res_buf)
 
     def _make_pose(self, R: np.ndarray, c: np.ndarray, P: np.ndarray) -> PalmPose:
         # An upper bound of the bases' uncertainty, cheap, for the bounds' gate:

@@ -95,18 +95,24 @@ def _mcp_beyond(Ds, ps, tol: float, a: float, b: float) -> tuple[bool, float, fl
 
 
 @kernel
-def _push(res, rows, sig, kind, n: int, r: float, j0: float, j1: float, j2: float, j3: float,
+def _push(out, sig, n: int, r: float, j0: float, j1: float, j2: float, j3: float,
           j4: float, j5: float, s: float, kd: int) -> int:
-    res[n] = r
-    rows[n, 0], rows[n, 1], rows[n, 2], rows[n, 3], rows[n, 4], rows[n, 5] = j0, j1, j2, j3, j4, j5
+    out[n, 0] = r
+    out[n, 1], out[n, 2], out[n, 3], out[n, 4], out[n, 5], out[n, 6] = j0, j1, j2, j3, j4, j5
+    out[n, 8] = kd
     sig[n] = s
-    kind[n] = kd
     return n + 1
 
 
+def buffer_rows(n_markers: int) -> int:
+    """Rows :func:`palm_residuals` may write: a plane and two bounds per finger, the thumb's
+    shell, three per palm marker."""
+    return 4 * 3 + 1 + 3 * n_markers
+
+
 @kernel
-def palm_residuals(tips, marks, R, c, bases0, marks0, u, Ds, ps, params, far: float, far_b: float):
-    """The palm's residuals at the pose (R (3, 3), pivot c (3,) mm).
+def palm_residuals(tips, marks, R, c, bases0, marks0, u, Ds, ps, params, far: float, far_b: float, out):
+    """The palm's residuals at the pose (R (3, 3), pivot c (3,) mm), into ``out``.
 
     tips: (5, 3) mm camera frame in FINGERS order, a row not finite when not measured;
     marks: (M, 3) mm likewise, the palm markers'; bases0 / marks0: (5, 3) / (M, 3) mm, the
@@ -114,17 +120,15 @@ def palm_residuals(tips, marks, R, c, bases0, marks0, u, Ds, ps, params, far: fl
     the MCP table (McpBound); params: PARAMS' values; far / far_b: the outlier gates of
     planes and markers / of bounds (mm; inf: no gate).
 
-    Returns (res (n,) mm, rows (n, 6) the Jacobian over (rotation vector, pivot shift),
-    w (n,) 1/mm^2 robust weights, kind (n,) 0 plane or marker coordinate / 1 bound,
-    used, rejected: planes and markers, nis: the held test's normalised mean squared
-    plane and marker residual (NaN without any), bound: a bound is broken).
+    out: (buffer_rows(M), 9); its first n rows get the residual (mm), its Jacobian row over
+    (rotation vector, pivot shift) (6), its robust weight (1/mm^2) and its kind (0 a plane
+    or a marker coordinate, 1 a bound). Returns (n, used, rejected: planes and markers,
+    nis: the held test's normalised mean squared plane and marker residual (NaN without
+    any), bound: a bound is broken). (Arrays handed back from a kernel cost more than
+    all of this, so the caller owns the buffer.)
     """
     st, sm, m, hk, tol = params[0], params[1], params[2], params[3], params[4]
-    cap = 1 + 4 * 3 + 3 * marks.shape[0]
-    res = np.empty(cap)
-    rows = np.empty((cap, 6))
-    sig = np.empty(cap)
-    kind = np.empty(cap, np.int64)
+    sig = np.empty(out.shape[0])
     n = 0
     used = rej = 0
     r00, r01, r02 = R[0, 0], R[0, 1], R[0, 2]
@@ -144,7 +148,7 @@ def palm_residuals(tips, marks, R, c, bases0, marks0, u, Ds, ps, params, far: fl
             rej += 1
             continue
         used += 1
-        n = _push(res, rows, sig, kind, n, lx, 0.0, -dz, dy, -1.0, 0.0, 0.0, st, 0)  # g = e_x
+        n = _push(out, sig, n, lx, 0.0, -dz, dy, -1.0, 0.0, 0.0, st, 0)  # g = e_x
         # The bounds, in thesis units from the base. H's y and z are the camera's -Y and
         # -Z: a = -rel_z / u, b = -rel_y / u, so a violation growing along (ea, eb) has the
         # gradient (-eb, -ea) in (y, z).
@@ -157,12 +161,12 @@ def palm_residuals(tips, marks, R, c, bases0, marks0, u, Ds, ps, params, far: fl
             if uf * dist > m and dist > 1e-12:
                 rr, gy, gz = uf * dist - m, -db / dist, -da / dist
                 if rr <= far_b:
-                    n = _push(res, rows, sig, kind, n, rr, gy * dz - gz * dy, gz * dx, -gy * dx, 0.0, -gy, -gz, st, 1)
+                    n = _push(out, sig, n, rr, gy * dz - gz * dy, gz * dx, -gy * dx, 0.0, -gy, -gz, st, 1)
         hit, dist, ea, eb = _mcp_beyond(Ds, ps, tol, a, b)
         if hit and uf * dist > m:
             rr, gy, gz = uf * dist - m, -eb, -ea
             if rr <= far_b:
-                n = _push(res, rows, sig, kind, n, rr, gy * dz - gz * dy, gz * dx, -gy * dx, 0.0, -gy, -gz, st, 1)
+                n = _push(out, sig, n, rr, gy * dz - gz * dy, gz * dx, -gy * dx, 0.0, -gy, -gz, st, 1)
     tx, ty, tz = tips[0, 0], tips[0, 1], tips[0, 2]
     if math.isfinite(tx) and math.isfinite(ty) and math.isfinite(tz):
         # The thumb's shell [u, 3u] about its base.
@@ -180,7 +184,7 @@ def palm_residuals(tips, marks, R, c, bases0, marks0, u, Ds, ps, params, far: fl
             rr, sgn = uf - m - dd, -1.0 / dd
         if sgn != 0.0 and rr <= far_b:
             gx, gy, gz = sgn * lx, sgn * ly, sgn * lz
-            n = _push(res, rows, sig, kind, n, rr, gy * dz - gz * dy, gz * dx - gx * dz, gx * dy - gy * dx,
+            n = _push(out, sig, n, rr, gy * dz - gz * dy, gz * dx - gx * dz, gx * dy - gy * dx,
                       -gx, -gy, -gz, st, 1)
     for k in range(marks.shape[0]):
         mx, my, mz = marks[k, 0], marks[k, 1], marks[k, 2]
@@ -196,21 +200,20 @@ def palm_residuals(tips, marks, R, c, bases0, marks0, u, Ds, ps, params, far: fl
             rej += 1
             continue
         used += 1
-        n = _push(res, rows, sig, kind, n, qx, 0.0, pz, -py, 1.0, 0.0, 0.0, sm, 0)
-        n = _push(res, rows, sig, kind, n, qy, -pz, 0.0, px, 0.0, 1.0, 0.0, sm, 0)
-        n = _push(res, rows, sig, kind, n, qz, py, -px, 0.0, 0.0, 0.0, 1.0, sm, 0)
+        n = _push(out, sig, n, qx, 0.0, pz, -py, 1.0, 0.0, 0.0, sm, 0)
+        n = _push(out, sig, n, qy, -pz, 0.0, px, 0.0, 1.0, 0.0, sm, 0)
+        n = _push(out, sig, n, qz, py, -px, 0.0, 0.0, 0.0, 1.0, sm, 0)
     # Huber: beyond huber_sigmas the weight falls as 1/|r| (the pull stays constant);
     # bounds also by Tukey's biweight, nothing at far_b. The held test: the planes' and
     # markers' Huber-clipped squares over sigma^2.
-    w = np.empty(n)
     sq = 0.0
     planes = 0
     bound = False
     for i in range(n):
-        a = abs(res[i])
+        a = abs(out[i, 0])
         s = sig[i]
         wt = 1.0 if a <= hk * s else hk * s / a
-        if kind[i] == 1:
+        if out[i, 8] == 1.0:
             bound = True
             if far_b < math.inf:
                 z = py_min(1.0, a / far_b)
@@ -219,6 +222,6 @@ def palm_residuals(tips, marks, R, c, bases0, marks0, u, Ds, ps, params, far: fl
             x = py_min(a, hk * st)
             sq += x * x
             planes += 1
-        w[i] = wt / (s * s)
+        out[i, 7] = wt / (s * s)
     nis = sq / planes / (st * st) if planes else math.nan
-    return res[:n], rows[:n], w, kind[:n], used, rej, nis, bound
+    return n, used, rej, nis, bound

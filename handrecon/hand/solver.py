@@ -161,7 +161,8 @@ class HandSolver:
         if t is not None:
             self._last_t = float(t)
         n_need = self.model.start_frames
-        if self.bases is None:
+        started = self.bases is None  # this frame completes the start pose: the palm is at it
+        if started:
             if all(p is not None for p in pts.values()):
                 self._window.append((pts, marks))
             still = self._still_frames() if len(self._window) == n_need else None
@@ -177,13 +178,20 @@ class HandSolver:
                                 flags={f: "not initialised" for f in FINGERS})
             self.initialise_from_tips({f: np.mean([w[f] for w, _ in still], axis=0) for f in FINGERS},
                                       _start_markers([mk for _, mk in still]))
-            palm = self.palm.pose
-        elif self.palm_mode == "track":
-            used = pts if measured is None else {f: (p if f in measured else None) for f, p in pts.items()}
-            palm = self.palm.update(used, marks, dt)
+        # All tips as one (5, 3) array, NaN rows where missing: what the palm and the
+        # fingers' kernels take.
+        tips5 = np.array([p if p is not None else _NAN3 for p in pts.values()])
+        if self.palm_mode == "track" and not started:
+            used = tips5
+            if measured is not None and not all(f in measured for f, p in pts.items() if p is not None):
+                used = np.array([p if (p is not None and f in measured) else _NAN3 for f, p in pts.items()])
+            names = self.palm.marker_names
+            mk = [marks.get(n) for n in names]
+            palm = self.palm.update_points(used, np.array([p if p is not None else _NAN3 for p in mk]).reshape(-1, 3)
+                                           if names else _NO_MARKS, sum(1 for p in mk if p is not None), dt)
         else:
             palm = self.palm.pose
-        return self._solve(pts, palm)
+        return self._solve(pts, tips5, palm)
 
     def _still_frames(self) -> list[tuple[dict[str, np.ndarray], dict[str, np.ndarray]]] | None:
         """The window's frames that hold the start pose, or None if too few do.
@@ -198,52 +206,52 @@ class HandSolver:
         allowed = len(self._window) // 5
         return still if len(still) >= len(self._window) - allowed else None
 
-    def _solve(self, pts: dict[str, np.ndarray | None], palm: PalmPose | None) -> HandPose:
+    def _solve(self, pts: dict[str, np.ndarray | None], tips5: np.ndarray, palm: PalmPose | None) -> HandPose:
+        """All fingers' joints for the tips ``pts`` (finger -> (3,) mm camera frame or None;
+        tips5: the same as (5, 3), NaN rows for None) under the palm's pose."""
         # The live loop's hot path: the seen tips go to the start pose in one call (none
         # when the palm has not moved), all five fingers are solved in one compiled call,
         # and their joints come back to the palm in one more.
         m = self.model
         assert self.bases is not None
-        pose = HandPose(True, "ready", joints=dict.fromkeys(FINGERS), clamped=dict.fromkeys(FINGERS, False),
-                        iterations=dict.fromkeys(FINGERS, 0), flags=dict.fromkeys(FINGERS, "not tracked"),
-                        palm=palm)
-        seen = [f for f in FINGERS if pts[f] is not None]
-        if not seen:
-            return pose
-        if self.method not in _METHOD_CODES:
-            return self._solve_each(pts, palm, pose, seen)
-        moved = palm is not None and self.palm_mode == "track" and not self._is_start(palm)
-        tips = np.array([pts[f] for f in seen])
-        if moved:
-            tips = palm.to_start(tips)
-        key = tuple(pts[f] is not None for f in FINGERS)
+        seen = [f for f, p in pts.items() if p is not None]
+        if seen and self.method not in _METHOD_CODES:
+            return self._solve_each(pts, palm, seen)
+        key = tuple(p is not None for p in pts.values())
         mask = self._masks.get(key)
         if mask is None:
             mask = self._masks[key] = np.array(key)
+        moved = bool(seen) and palm is not None and self.palm_mode == "track" and not self._is_start(palm)
+        if moved:
+            tips5 = np.full((5, 3), math.nan)
+            tips5[mask] = palm.to_start(np.array([pts[f] for f in seen]))
         if self._bases_h[0] is not self.bases:
             self._bases_h = (self.bases, np.array([self.bases[f] for f in FINGERS], dtype=float).reshape(5, 3))
-        joints = np.empty((len(seen), 4, 3))
-        info = np.empty((5, 4), np.int64)
-        tip_ab = np.empty((5, 2))
-        _solve_fingers(tips, mask, self._bases_h[1], self._u, m.coupling[0], m.coupling[1], m.coupling[2],
-                       float(m.dift), max(1, int(m.max_iterations)), _METHOD_CODES[self.method],
-                       joints, info, tip_ab)
+        joints = np.empty((5, 4, 3))
+        info = np.zeros((5, 6))
+        max_iter = max(1, int(m.max_iterations))
+        if seen:
+            c0, c1, c2 = m.coupling
+            _solve_fingers(tips5, mask, self._bases_h[1], self._u, c0, c1, c2, float(m.dift), max_iter,
+                           _METHOD_CODES[self.method], joints, info)
         if moved:
-            joints = palm.apply(joints)
-        rows = info.tolist()
-        for i, f in enumerate(seen):
-            k = FINGERS.index(f)
-            clamped, iters, code, finite = rows[k]
-            pose.clamped[f] = bool(clamped)
-            pose.iterations[f] = iters
-            if f == "thumb":
-                pose.flags[f] = AT_BASE_FLAG if code else ""
+            moved_joints = palm.apply(joints[mask])
+        clamped, iterations, flags, out = {}, {}, {}, {}
+        i = 0
+        for f, (cl, iters, code, finite, tA, tB) in zip(FINGERS, info.tolist()):
+            if pts[f] is None:
+                clamped[f], iterations[f], flags[f], out[f] = False, 0, "not tracked", None
+                continue
+            clamped[f], iterations[f] = cl != 0.0, int(iters)
+            if not code:
+                flags[f] = ""
+            elif f == "thumb":
+                flags[f] = AT_BASE_FLAG
             else:
-                pose.flags[f] = _flag_text(code, *tip_ab[k].tolist(), *m.coupling, max(1, int(m.max_iterations))) \
-                    if code else ""
-            if finite:
-                pose.joints[f] = joints[i]
-        return pose
+                flags[f] = _flag_text(int(code), tA, tB, *m.coupling, max_iter)
+            out[f] = (moved_joints[i] if moved else joints[FINGERS.index(f)]) if finite else None
+            i += 1
+        return HandPose(True, "ready", out, clamped, iterations, flags, palm)
 
     def _is_start(self, palm: PalmPose) -> bool:
         """Whether ``palm`` is the start pose itself (R = I, t = 0 exactly): moving to and from
@@ -252,11 +260,14 @@ class HandSolver:
             self._start_checked = (palm, bool((palm.R == np.eye(3)).all() and not palm.t.any()))
         return self._start_checked[1]
 
-    def _solve_each(self, pts: dict[str, np.ndarray | None], palm: PalmPose | None, pose: HandPose,
+    def _solve_each(self, pts: dict[str, np.ndarray | None], palm: PalmPose | None,
                     seen: list[str]) -> HandPose:
         """:meth:`_solve` one finger at a time, through the public solvers (which flag an
         unknown method)."""
         m = self.model
+        pose = HandPose(True, "ready", joints=dict.fromkeys(FINGERS), clamped=dict.fromkeys(FINGERS, False),
+                        iterations=dict.fromkeys(FINGERS, 0), flags=dict.fromkeys(FINGERS, "not tracked"),
+                        palm=palm)
         moved = palm is not None and self.palm_mode == "track"
         tips = np.array([pts[f] for f in seen])
         if moved:
@@ -289,20 +300,19 @@ _METHOD_CODES = {"root": 0, "thesis": 1}
 
 
 @kernel
-def _solve_fingers(tips, seen, bases, u, c0, c1, c2, dift, max_iter, method, joints, info, tip_ab) -> None:
-    """All fingers of a frame. tips: (N, 3) mm, the seen fingers' (in FINGERS order) in the
-    left camera frame at the start pose; seen: (5,) bool; bases: (5, 3) mm in H; u: (5,) mm.
-    Out: joints (N, 4, 3) mm in the left camera frame; per finger info (5, 4): clamped,
-    iterations, flag code (finger_ik's; the thumb's 1: target at its base), all joints
-    finite; tip_ab (5, 2) the in-plane target used, thesis units."""
+def _solve_fingers(tips, seen, bases, u, c0, c1, c2, dift, max_iter, method, joints, info) -> None:
+    """All fingers of a frame. tips: (5, 3) mm in the left camera frame at the start pose,
+    FINGERS order; seen: (5,) bool, the fingers to solve; bases: (5, 3) mm in H; u: (5,)
+    mm. Out, for the seen fingers: joints (5, 4, 3) mm in the left camera frame; info (5, 6):
+    clamped, iterations, flag code (finger_ik's; the thumb's 1: target at its base), all
+    joints finite, and the in-plane target used (a, b) thesis units."""
     flat = np.empty((1, 12))
     no_trace = np.empty((0, 4))
-    row = 0
     for i in range(5):
         if not seen[i]:
             continue
         # camera -> H is x, -y, -z (the rotation diag(1, -1, -1)), and back.
-        tx, ty, tz = tips[row, 0], -tips[row, 1], -tips[row, 2]
+        tx, ty, tz = tips[i, 0], -tips[i, 1], -tips[i, 2]
         bx, by, bz = bases[i, 0], bases[i, 1], bases[i, 2]
         if i == 0:
             clamped, at_base = _thumb_joints(flat, 0, tx, ty, tz, bx, by, bz, u[i])
@@ -311,15 +321,13 @@ def _solve_fingers(tips, seen, bases, u, c0, c1, c2, dift, max_iter, method, joi
             p = _solve_plane((tz - bz) / u[i], (ty - by) / u[i], c0, c1, c2, dift, max_iter, method,
                              False, no_trace)
             _finger_joints(flat, 0, bx, by, bz, u[i], p)
-            info[i, 0], info[i, 1], info[i, 2] = p[6], p[5], p[9]
-            tip_ab[i, 0], tip_ab[i, 1] = p[3], p[4]
+            info[i, 0], info[i, 1], info[i, 2], info[i, 4], info[i, 5] = p[6], p[5], p[9], p[3], p[4]
         finite = True
         for j in range(4):
             x, y, z = flat[0, 3 * j], flat[0, 3 * j + 1], flat[0, 3 * j + 2]
             finite = finite and math.isfinite(x) and math.isfinite(y) and math.isfinite(z)
-            joints[row, j, 0], joints[row, j, 1], joints[row, j, 2] = x, -y, -z
+            joints[i, j, 0], joints[i, j, 1], joints[i, j, 2] = x, -y, -z
         info[i, 3] = finite
-        row += 1
 
 
 def warm_up() -> None:
@@ -328,18 +336,21 @@ def warm_up() -> None:
     global _warm
     if _warm:
         return
-    tips = np.array([[40.0, -60.0, -400.0], [30.0, -100.0, -420.0]])
+    tips = np.array([[40.0, -60.0, -400.0], [30.0, -100.0, -420.0]] + [[0.0, 0.0, 0.0]] * 3)
     bases = np.array([[35.0, -15.0, 400.0], [30.0, 42.0, 400.0]] + [[0.0, 45.0, 400.0]] * 3)
     for method in _METHOD_CODES.values():
         _solve_fingers(tips, np.array([True, True, False, False, False]), bases, np.full(5, 25.0),
-                       0.23, 1.73, 1.5, 0.5, 24, method, np.empty((2, 4, 3)), np.empty((5, 4), np.int64),
-                       np.empty((5, 2)))
+                       0.23, 1.73, 1.5, 0.5, 24, method, np.empty((5, 4, 3)), np.zeros((5, 6)))
     solve_finger_floats((0.0, 60.0, 10.0), (0.0, 0.0, 0.0), 25.0)
     solve_thumb_floats((10.0, 40.0, 5.0), (0.0, 0.0, 0.0), 25.0)
     _warm = True
 
 
 _warm = False
+
+
+_NAN3 = (math.nan, math.nan, math.nan)
+_NO_MARKS = np.empty((0, 3))
 
 
 def _start_markers(frames: list[dict[str, np.ndarray | None]]) -> dict[str, np.ndarray]:
