@@ -58,7 +58,7 @@ from typing import NamedTuple
 import numpy as np
 
 from handrecon.core.jit import kernel
-from handrecon.hand.pymath import py_hypot, py_max, py_min, py_pow
+from handrecon.hand.pymath import py_hypot, py_pow
 
 _PI = math.pi
 _NAN = math.nan
@@ -159,74 +159,64 @@ def in_solution_space(a: float, b: float) -> bool:
 
 
 @kernel
-def _sq_dist(pa: float, pb: float, a: float, b: float) -> float:
-    return py_pow(pa - a, 2.0) + py_pow(pb - b, 2.0)
-
-
-@kernel
-def _nearer(a: float, b: float, pa: float, pb: float, qa: float, qb: float) -> tuple[float, float]:
-    """Of p and q the nearer to (a, b); p on a tie (Python's min keeps the first)."""
-    if _sq_dist(qa, qb, a, b) < _sq_dist(pa, pb, a, b):
-        return qa, qb
-    return pa, pb
-
-
-@kernel
-def _nearest_on_arc(a: float, b: float, ca: float, cb: float, r: float, arc: int) -> tuple[float, float]:
-    """Nearest point of one of the boundary's three circle arcs (centre (ca, cb), radius r):
-    arc 0 the reach circle's quarter a, b >= 0 (ends (3, 0), (0, 3)); 1 the circle about
-    (0, 1), a <= 0, b >= 1 (ends (0, 3), (-2, 1)); 2 the small circle's quarter a, b <= 0
-    (ends (-1.5, 0), (0, -1.5)). The radial projection when it lies on the arc, else the
-    nearer end."""
-    da, db = a - ca, b - cb
-    n = py_hypot(da, db)
-    if n > 0.0:
-        pa, pb = ca + r * da / n, cb + r * db / n
-        if arc == 0:
-            ok = pa >= 0.0 and pb >= 0.0
-        elif arc == 1:
-            ok = pa <= 0.0 and pb >= 1.0
+def _nearest_on_piece(a: float, b: float, k: int) -> tuple[float, float]:
+    """Nearest point to (a, b) of the boundary's piece k: 0 the reach circle's quarter
+    a, b >= 0; 1 the ellipse quarter a >= 0, b <= 0 (semi-axes 3, 1.5); 2 the circle about
+    (0, 1), a <= 0, b >= 1; 3 the line from (-2, 1) to (-1.5, 0); 4 the small circle's
+    quarter a, b <= 0. An arc's radial projection when it lies on the arc, else its nearer
+    end (the first of equals, as Python's min)."""
+    if k == 3:
+        va, vb = 0.5, -1.0  # (-1.5, 0) - (-2, 1)
+        t = ((a - -2.0) * va + (b - 1.0) * vb) / (va * va + vb * vb)
+        t = t if t > 0.0 else 0.0
+        t = t if t < 1.0 else 1.0
+        return -2.0 + t * va, 1.0 + t * vb
+    if k == 1 and not (a < 0.0 or b > 0.0):
+        # Fixed-point iteration on the parameter angle (stays on the ellipse; converges
+        # fast for points outside it, which is the only use here).
+        px, py = abs(a), abs(b)
+        tx = ty = 0.70710678118654752
+        ea, eb = _E_A, _E_B
+        for _ in range(6):
+            x, y = ea * tx, eb * ty
+            ex = (ea * ea - eb * eb) * py_pow(tx, 3.0) / ea
+            ey = (eb * eb - ea * ea) * py_pow(ty, 3.0) / eb
+            rx, ry = x - ex, y - ey
+            qx, qy = px - ex, py - ey
+            r, q = py_hypot(rx, ry), py_hypot(qx, qy)
+            tx = (qx * r / q + ex) / ea
+            tx = tx if tx > 0.0 else 0.0  # Python's min(1, max(0, .))
+            tx = tx if tx < 1.0 else 1.0
+            ty = (qy * r / q + ey) / eb
+            ty = ty if ty > 0.0 else 0.0
+            ty = ty if ty < 1.0 else 1.0
+            t = py_hypot(tx, ty)
+            tx, ty = tx / t, ty / t
+        return ea * tx, -eb * ty
+    if k == 1:
+        e0a, e0b, e1a, e1b = _E_A, 0.0, 0.0, -_E_B
+    else:
+        if k == 0:
+            ca, cb, r, e0a, e0b, e1a, e1b = 0.0, 0.0, 3.0, 3.0, 0.0, 0.0, 3.0
+        elif k == 2:
+            ca, cb, r, e0a, e0b, e1a, e1b = 0.0, 1.0, 2.0, 0.0, 3.0, -2.0, 1.0
         else:
-            ok = pa <= 0.0 and pb <= 0.0
-        if ok:
-            return pa, pb
-    if arc == 0:
-        return _nearer(a, b, 3.0, 0.0, 0.0, 3.0)
-    if arc == 1:
-        return _nearer(a, b, 0.0, 3.0, -2.0, 1.0)
-    return _nearer(a, b, -1.5, 0.0, 0.0, -1.5)
-
-
-@kernel
-def _nearest_on_ellipse_q4(a: float, b: float) -> tuple[float, float]:
-    """Nearest point of the ellipse quarter a >= 0, b <= 0 (semi-axes 3, 1.5)."""
-    if a < 0.0 or b > 0.0:
-        return _nearer(a, b, _E_A, 0.0, 0.0, -_E_B)
-    # Fixed-point iteration on the parameter angle (stays on the ellipse; converges fast for
-    # points outside it, which is the only use here).
-    px, py = abs(a), abs(b)
-    tx = ty = 0.70710678118654752
-    ea, eb = _E_A, _E_B
-    for _ in range(6):
-        x, y = ea * tx, eb * ty
-        ex = (ea * ea - eb * eb) * py_pow(tx, 3.0) / ea
-        ey = (eb * eb - ea * ea) * py_pow(ty, 3.0) / eb
-        rx, ry = x - ex, y - ey
-        qx, qy = px - ex, py - ey
-        r, q = py_hypot(rx, ry), py_hypot(qx, qy)
-        tx = py_min(1.0, py_max(0.0, (qx * r / q + ex) / ea))
-        ty = py_min(1.0, py_max(0.0, (qy * r / q + ey) / eb))
-        t = py_hypot(tx, ty)
-        tx, ty = tx / t, ty / t
-    return ea * tx, -eb * ty
-
-
-@kernel
-def _nearest_on_segment(a: float, b: float, p0: float, p1: float, q0: float, q1: float) -> tuple[float, float]:
-    va, vb = q0 - p0, q1 - p1
-    t = ((a - p0) * va + (b - p1) * vb) / (va * va + vb * vb)
-    t = py_min(1.0, py_max(0.0, t))
-    return p0 + t * va, p1 + t * vb
+            ca, cb, r, e0a, e0b, e1a, e1b = 0.0, 0.0, 1.5, -1.5, 0.0, 0.0, -1.5
+        da, db = a - ca, b - cb
+        n = py_hypot(da, db)
+        if n > 0.0:
+            pa, pb = ca + r * da / n, cb + r * db / n
+            if k == 0:
+                ok = pa >= 0.0 and pb >= 0.0
+            elif k == 2:
+                ok = pa <= 0.0 and pb >= 1.0
+            else:
+                ok = pa <= 0.0 and pb <= 0.0
+            if ok:
+                return pa, pb
+    d0 = py_pow(e0a - a, 2.0) + py_pow(e0b - b, 2.0)
+    d1 = py_pow(e1a - a, 2.0) + py_pow(e1b - b, 2.0)
+    return (e1a, e1b) if d1 < d0 else (e0a, e0b)
 
 
 @kernel
@@ -235,15 +225,13 @@ def clamp_to_solution_space(a: float, b: float) -> tuple[float, float, bool]:
     if in_solution_space(a, b):
         return a, b, False
     # The nearest of the five pieces' nearest points, the first of equals.
-    pa, pb = _nearest_on_arc(a, b, 0.0, 0.0, 3.0, 0)
-    ca, cb = _nearest_on_ellipse_q4(a, b)
-    pa, pb = _nearer(a, b, pa, pb, ca, cb)
-    ca, cb = _nearest_on_arc(a, b, 0.0, 1.0, 2.0, 1)
-    pa, pb = _nearer(a, b, pa, pb, ca, cb)
-    ca, cb = _nearest_on_segment(a, b, -2.0, 1.0, -1.5, 0.0)
-    pa, pb = _nearer(a, b, pa, pb, ca, cb)
-    ca, cb = _nearest_on_arc(a, b, 0.0, 0.0, 1.5, 2)
-    pa, pb = _nearer(a, b, pa, pb, ca, cb)
+    pa, pb = _nearest_on_piece(a, b, 0)
+    best = py_pow(pa - a, 2.0) + py_pow(pb - b, 2.0)
+    for k in range(1, 5):
+        qa, qb = _nearest_on_piece(a, b, k)
+        d = py_pow(qa - a, 2.0) + py_pow(qb - b, 2.0)
+        if d < best:
+            pa, pb, best = qa, qb, d
     return pa, pb, True
 
 
@@ -293,25 +281,6 @@ def _pose_rel(th: float, D: float) -> tuple[float, float]:
 
 
 @kernel
-def _residual(alpha: float, beta: float, q: float) -> float:
-    if beta > 0.0 and alpha == alpha:
-        return abs(alpha / beta - q)
-    return math.inf
-
-
-@kernel
-def _traced(trace, k: int, theta1: float, al: float, be: float, r: float) -> int:
-    """Write one evaluated pose to row k of ``trace`` if there is room; the rows written."""
-    if k < trace.shape[0]:
-        trace[k, 0] = theta1
-        trace[k, 1] = al
-        trace[k, 2] = be
-        trace[k, 3] = r
-        return k + 1
-    return k
-
-
-@kernel
 def _scan(D: float, q: float):
     """(12, 4) samples (th, g, alpha, beta) over th in [-pi, 0) for targets closer than one
     phalanx."""
@@ -328,19 +297,14 @@ def _scan(D: float, q: float):
 
 
 @kernel
-def _reach_half_width(D: float) -> float:
-    """Largest |th| (relative to the target direction) from which P1 still reaches T."""
-    c = (D * D - 3.0) / (2.0 * D)
-    return _PI if c <= -1.0 else math.acos(py_min(1.0, c))
-
-
-@kernel
 def _closest_by_scan(tA, tB, theta_t, D, q, clamped, flag, iters, ntr):
     if D <= 1.0:
         samples = _scan(D, q)
     else:
         samples = np.zeros((24, 4))
-        w = -_reach_half_width(D)
+        # Up to the largest |th| (relative to the target direction) from which P1 still reaches T.
+        c = (D * D - 3.0) / (2.0 * D)
+        w = -(_PI if c <= -1.0 else math.acos(c if c < 1.0 else 1.0))
         for k in range(24):
             th = w * k / 23.0
             al, be = _pose_rel(th, D)
@@ -348,16 +312,16 @@ def _closest_by_scan(tA, tB, theta_t, D, q, clamped, flag, iters, ntr):
             samples[k, 2] = al
             samples[k, 3] = be
     # The smallest (residual, |g|), the first of equals (Python's min over tuples).
-    best = 0
-    rb = _residual(samples[0, 2], samples[0, 3], q)
-    gb = abs(samples[0, 1])
-    for k in range(1, samples.shape[0]):
-        r = _residual(samples[k, 2], samples[k, 3], q)
+    best = -1
+    rb = gb = 0.0
+    for k in range(samples.shape[0]):
+        al, be = samples[k, 2], samples[k, 3]
+        r = abs(al / be - q) if (be > 0.0 and al == al) else math.inf  # the residual
         g = abs(samples[k, 1])
-        if r < rb or (r == rb and g < gb):
+        if best < 0 or r < rb or (r == rb and g < gb):
             best, rb, gb = k, r, g
     th, al, be = samples[best, 0], samples[best, 2], samples[best, 3]
-    r = _residual(al, be, q)
+    r = rb
     return (theta_t + th, be, al, tA, tB, iters + samples.shape[0], clamped, False,
             r if math.isfinite(r) else math.nan, flag, ntr)
 
@@ -365,13 +329,16 @@ def _closest_by_scan(tA, tB, theta_t, D, q, clamped, flag, iters, ntr):
 @kernel
 def _solve_root(tA, tB, theta_t, D, q, dift, max_iter, clamped, trace, ntr):
     if D > 1.0:
-        lo = -_reach_half_width(D)
+        # The smallest th from which P1 still reaches T.
+        c = (D * D - 3.0) / (2.0 * D)
+        lo = -(_PI if c <= -1.0 else math.acos(c if c < 1.0 else 1.0))
         al, be = _pose_rel(lo, D)
         if al != al:  # rounding at the reach limit
             al, be = 0.0, math.atan2(math.sin(-lo), D - math.cos(lo)) - lo
         glo = al - q * be
         hi = 0.0
-        ahi = 2.0 * math.acos(py_min(1.0, 0.5 * (D - 1.0)))
+        ahi = 0.5 * (D - 1.0)
+        ahi = 2.0 * math.acos(ahi if ahi < 1.0 else 1.0)
         ghi = ahi * (1.0 + 0.5 * q)
         iters = 0
     else:
@@ -399,8 +366,10 @@ def _solve_root(tA, tB, theta_t, D, q, dift, max_iter, clamped, trace, ntr):
         al, be = _pose_rel(th, D)
         n += 1
         g = al - q * be
-        r = _residual(al, be, q)
-        ntr = _traced(trace, ntr, theta_t + th, al, be, r)
+        r = abs(al / be - q) if (be > 0.0 and al == al) else math.inf
+        if ntr < trace.shape[0]:
+            trace[ntr, 0], trace[ntr, 1], trace[ntr, 2], trace[ntr, 3] = theta_t + th, al, be, r
+            ntr += 1
         if not have or r < br:
             have, br, bth, bal, bbe = True, r, th, al, be
         if r <= dift or g == 0.0 or abs(hi - lo) < 1e-15:
@@ -449,8 +418,10 @@ def _solve_thesis(tA, tB, theta_t, D, c0, c1, c2, q, dift, max_iter, clamped, d_
             if d_from_p1:
                 d = py_hypot(tA - math.sin(theta1), tB - math.cos(theta1)) / 3.0
                 q = c0 + c1 * d + c2 * d * d
-            r = _residual(al, be, q)
-            ntr = _traced(trace, ntr, theta1, al, be, r)
+            r = abs(al / be - q) if (be > 0.0 and al == al) else math.inf
+            if ntr < trace.shape[0]:
+                trace[ntr, 0], trace[ntr, 1], trace[ntr, 2], trace[ntr, 3] = theta1, al, be, r
+                ntr += 1
             if not have or r < br:
                 have, br, bth, bal, bbe = True, r, th, al, be
             if r <= dift:

@@ -17,7 +17,7 @@ import numpy as np
 
 from handrecon.core.jit import kernel
 from handrecon.hand.finger_ik import clamp_to_solution_space, coupled_angles, finger_fk, in_solution_space
-from handrecon.hand.pymath import py_hypot, py_min, py_pow
+from handrecon.hand.pymath import py_hypot, py_pow
 
 # Order of the scalars in palm_residuals' ``params``.
 PARAMS = ("tip_sigma_mm", "marker_sigma_mm", "bound_margin_mm", "huber_sigmas", "mcp_tolerance_rad")
@@ -62,24 +62,19 @@ def _psi_table(coupling: tuple[float, float, float]) -> tuple[list[float], list[
 
 
 @kernel
-def _bisect_left(xs, x: float) -> int:
-    lo, hi = 0, xs.shape[0]
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if xs[mid] < x:
-            lo = mid + 1
-        else:
-            hi = mid
-    return lo
-
-
-@kernel
 def _mcp_beyond(Ds, ps, tol: float, a: float, b: float) -> tuple[bool, float, float, float]:
     """(beyond, distance, ea, eb): McpBound.beyond as a kernel (beyond False: not beyond)."""
     D = py_hypot(a, b)
     if not (Ds[0] < D <= 3.0):  # outside the table: folded or out of reach
         return False, 0.0, 0.0, 0.0
-    i = min(max(_bisect_left(Ds, D), 1), Ds.shape[0] - 1)
+    lo, hi = 0, Ds.shape[0]  # bisect_left
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if Ds[mid] < D:
+            lo = mid + 1
+        else:
+            hi = mid
+    i = min(max(lo, 1), Ds.shape[0] - 1)
     d0, d1 = Ds[i - 1], Ds[i]
     slope = (ps[i] - ps[i - 1]) / (d1 - d0) if d1 > d0 else 0.0
     psi = ps[i - 1] + (D - d0) * slope
@@ -216,10 +211,11 @@ def palm_residuals(tips, marks, R, c, bases0, marks0, u, Ds, ps, params, far: fl
         if out[i, 8] == 1.0:
             bound = True
             if far_b < math.inf:
-                z = py_min(1.0, a / far_b)
+                z = a / far_b
+                z = z if z < 1.0 else 1.0  # Python's min(1, .)
                 wt *= py_pow(1.0 - z * z, 2.0)
         else:
-            x = py_min(a, hk * st)
+            x = hk * st if hk * st < a else a  # Python's min(|r|, k)
             sq += x * x
             planes += 1
         out[i, 7] = wt / (s * s)

@@ -15,7 +15,8 @@ files of recorded takes stay the same). Two of Python's operations are not what 
   :func:`py_pow` calls glibc's ``pow`` under its other name, ``powf64``, which LLVM does not
   know and leaves alone.
 
-Everything else the kernels use (``+ - * /``, ``sqrt``, ``sin``, ``cos``, ``atan2``, ``acos``)
+Python's ``max(a, b)`` / ``min(a, b)`` keep the first of equals: the kernels write them as
+``b if b > a else a`` / ``b if b < a else a``. Everything else the kernels use (``+ - * /``, ``sqrt``, ``sin``, ``cos``, ``atan2``, ``acos``)
 gives the same bits compiled as in Python: the same IEEE operations or the same libm calls.
 """
 
@@ -48,43 +49,10 @@ def py_pow(typingctx, x, y):
 
 
 @kernel
-def _square_exact(x: float) -> tuple[float, float]:
-    """(hi, lo) with hi = fl(x * x) and hi + lo = x * x exactly (Dekker's product)."""
-    z = x * x
-    t = x * _VELTKAMP
-    hi = t - (t - x)
-    lo = x - hi
-    return z, (((hi * hi - z) + hi * lo) + lo * hi) + lo * lo
-
-
-@kernel
-def _norm2(ax: float, ay: float, m: float) -> float:
-    """CPython's vector_norm of (ax, ay) >= 0 with m = max(ax, ay) > 0, both normal."""
-    scale = math.ldexp(1.0, -math.frexp(m)[1])  # lossless: m * scale in [0.5, 1)
-    csum = 1.0
-    frac1 = 0.0
-    frac2 = 0.0
-    for v in (ax * scale, ay * scale):
-        hi, lo = _square_exact(v)
-        s = csum + hi
-        frac2 += (csum - s) + hi
-        csum = s
-        frac1 += lo
-    h = math.sqrt(csum - 1.0 + (frac1 + frac2))
-    hi, lo = _square_exact(h)
-    hi, lo = -hi, -lo  # the product -h * h
-    s = csum + hi
-    frac2 += (csum - s) + hi
-    csum = s
-    frac1 += lo
-    x = csum - 1.0 + (frac1 + frac2)
-    h += x / (2.0 * h)  # the square root's differential correction
-    return h / scale
-
-
-@kernel
 def py_hypot(x: float, y: float) -> float:
-    """``math.hypot(x, y)`` exactly as CPython 3.8-3.12 computes it (see the module docstring)."""
+    """``math.hypot(x, y)`` exactly as CPython 3.8-3.12 computes it (``vector_norm``): scaled
+    by a power of two, squared exactly (Dekker's product, the hi + lo pairs below), summed
+    in doubled precision, the square root corrected once."""
     ax = abs(x)
     ay = abs(y)
     m = 0.0
@@ -98,19 +66,33 @@ def py_hypot(x: float, y: float) -> float:
         return math.nan
     if m == 0.0:
         return m
+    post = 1.0
     if math.frexp(m)[1] < -1023:
-        # Subnormal: ldexp(1, -e) would overflow; scale up first, as CPython does.
-        return _DBL_MIN * _norm2(ax / _DBL_MIN, ay / _DBL_MIN, m / _DBL_MIN)
-    return _norm2(ax, ay, m)
-
-
-@kernel
-def py_max(a: float, b: float) -> float:
-    """Python's ``max(a, b)``: the first unless the second is strictly greater."""
-    return b if b > a else a
-
-
-@kernel
-def py_min(a: float, b: float) -> float:
-    """Python's ``min(a, b)``: the first unless the second is strictly smaller."""
-    return b if b < a else a
+        # Subnormal: ldexp(1, -e) would overflow; scaled up first, as CPython does.
+        ax, ay, m, post = ax / _DBL_MIN, ay / _DBL_MIN, m / _DBL_MIN, _DBL_MIN
+    scale = math.ldexp(1.0, -math.frexp(m)[1])  # lossless: m * scale in [0.5, 1)
+    csum = 1.0
+    frac1 = 0.0
+    frac2 = 0.0
+    for v in (ax * scale, ay * scale):
+        hi = v * v
+        t = v * _VELTKAMP
+        vh = t - (t - v)
+        vl = v - vh
+        lo = (((vh * vh - hi) + vh * vl) + vl * vh) + vl * vl
+        s = csum + hi
+        frac2 += (csum - s) + hi
+        csum = s
+        frac1 += lo
+    h = math.sqrt(csum - 1.0 + (frac1 + frac2))
+    hi = h * h  # the product -h * h, exactly: -(hi + lo)
+    t = h * _VELTKAMP
+    vh = t - (t - h)
+    vl = h - vh
+    lo = (((vh * vh - hi) + vh * vl) + vl * vh) + vl * vl
+    s = csum - hi
+    frac2 += (csum - s) - hi
+    csum = s
+    frac1 -= lo
+    h += (csum - 1.0 + (frac1 + frac2)) / (2.0 * h)  # the square root's differential correction
+    return post * (h / scale)

@@ -25,7 +25,7 @@ import numpy as np
 
 from handrecon.core.jit import kernel
 from handrecon.hand.finger_ik import floats3
-from handrecon.hand.pymath import py_hypot, py_max
+from handrecon.hand.pymath import py_hypot
 
 
 @dataclass
@@ -97,7 +97,8 @@ def _thumb_joints(out, i: int, tx: float, ty: float, tz: float, bx: float, by: f
     th_d = math.atan2(y, l_t)
     cd, sd = math.cos(th_d), math.sin(th_d)
     half = 0.5 * (d - u)
-    h = math.sqrt(py_max(0.0, u * u - half * half))
+    h = u * u - half * half
+    h = math.sqrt(h if h > 0.0 else 0.0)  # Python's max(0, .)
     # (l, y) of P1 and P2: along O-T plus h along n = (sin th_d, -cos th_d).
     l1, y1 = cd * half + h * sd, sd * half - h * cd
     l2, y2 = cd * (half + u) + h * sd, sd * (half + u) - h * cd
