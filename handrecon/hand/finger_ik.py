@@ -44,9 +44,9 @@ y < 0 the circle a^2 + b^2 = (3/2)^2. A target outside is moved to the nearest p
 boundary (the thesis's "projection"), and reported as clamped.
 
 :func:`solve_finger` returns a :class:`FingerSolution`; :func:`solve_finger_floats` is the same
-solver handing back plain floats. The solution space and the search are compiled kernels
-(:mod:`handrecon.core.jit`): :class:`handrecon.hand.solver.HandSolver` solves all five fingers
-of a frame in one call of them.
+solver handing back plain floats. The solution space (:mod:`handrecon.hand.solution_space`,
+its names re-exported here) and the search are compiled kernels (:mod:`handrecon.core.jit`):
+:class:`handrecon.hand.solver.HandSolver` solves all five fingers of a frame in one call.
 """
 
 from __future__ import annotations
@@ -59,6 +59,9 @@ import numpy as np
 
 from handrecon.core.jit import kernel
 from handrecon.hand.pymath import py_hypot, py_pow
+# The solution space lives in its own module; its three public names are this module's too.
+from handrecon.hand.solution_space import (clamp_to_solution_space, in_solution_space,  # noqa: F401
+                                           solution_space_boundary)
 
 _PI = math.pi
 _NAN = math.nan
@@ -133,121 +136,6 @@ def finger_fk(base: np.ndarray, u: float, theta1: float, beta: float, alpha: flo
                      [bx, by + u * p1b, bz + u * p1a],
                      [bx, by + u * p2b, bz + u * p2a],
                      [bx, by + u * tb, bz + u * ta]])
-
-
-# ----------------------------------------------------------------------------- solution space
-# Compiled (handrecon.core.jit): the hand solver runs all of this per finger per frame, and
-# the palm's estimator and the tracker's reach test the region too. Each function is the
-# arithmetic of the Python it replaced, operation for operation (Python's ``**`` and
-# ``math.hypot`` through hand.pymath), so the results are bit for bit the same.
-
-_E_A, _E_B = 3.0, 1.5  # semi-axes of the lower-right ellipse (along a, along b)
-
-
-@kernel
-def in_solution_space(a: float, b: float) -> bool:
-    """True when the in-plane point (a, b) (thesis units) lies in the Fig. 3.7 region."""
-    if a >= 0.0:
-        if b >= 0.0:
-            return a * a + b * b <= 9.0
-        return py_pow(a / _E_A, 2.0) + py_pow(b / _E_B, 2.0) <= 1.0
-    if b >= 1.0:
-        return a * a + py_pow(b - 1.0, 2.0) <= 4.0
-    if b >= 0.0:
-        return a >= -(b + 3.0) / 2.0
-    return a * a + b * b <= 2.25
-
-
-@kernel
-def _nearest_on_piece(a: float, b: float, k: int) -> tuple[float, float]:
-    """Nearest point to (a, b) of the boundary's piece k: 0 the reach circle's quarter
-    a, b >= 0; 1 the ellipse quarter a >= 0, b <= 0 (semi-axes 3, 1.5); 2 the circle about
-    (0, 1), a <= 0, b >= 1; 3 the line from (-2, 1) to (-1.5, 0); 4 the small circle's
-    quarter a, b <= 0. An arc's radial projection when it lies on the arc, else its nearer
-    end (the first of equals, as Python's min)."""
-    if k == 3:
-        va, vb = 0.5, -1.0  # (-1.5, 0) - (-2, 1)
-        t = ((a - -2.0) * va + (b - 1.0) * vb) / (va * va + vb * vb)
-        t = t if t > 0.0 else 0.0
-        t = t if t < 1.0 else 1.0
-        return -2.0 + t * va, 1.0 + t * vb
-    if k == 1 and not (a < 0.0 or b > 0.0):
-        # Fixed-point iteration on the parameter angle (stays on the ellipse; converges
-        # fast for points outside it, which is the only use here).
-        px, py = abs(a), abs(b)
-        tx = ty = 0.70710678118654752
-        ea, eb = _E_A, _E_B
-        for _ in range(6):
-            x, y = ea * tx, eb * ty
-            ex = (ea * ea - eb * eb) * py_pow(tx, 3.0) / ea
-            ey = (eb * eb - ea * ea) * py_pow(ty, 3.0) / eb
-            rx, ry = x - ex, y - ey
-            qx, qy = px - ex, py - ey
-            r, q = py_hypot(rx, ry), py_hypot(qx, qy)
-            tx = (qx * r / q + ex) / ea
-            tx = tx if tx > 0.0 else 0.0  # Python's min(1, max(0, .))
-            tx = tx if tx < 1.0 else 1.0
-            ty = (qy * r / q + ey) / eb
-            ty = ty if ty > 0.0 else 0.0
-            ty = ty if ty < 1.0 else 1.0
-            t = py_hypot(tx, ty)
-            tx, ty = tx / t, ty / t
-        return ea * tx, -eb * ty
-    if k == 1:
-        e0a, e0b, e1a, e1b = _E_A, 0.0, 0.0, -_E_B
-    else:
-        if k == 0:
-            ca, cb, r, e0a, e0b, e1a, e1b = 0.0, 0.0, 3.0, 3.0, 0.0, 0.0, 3.0
-        elif k == 2:
-            ca, cb, r, e0a, e0b, e1a, e1b = 0.0, 1.0, 2.0, 0.0, 3.0, -2.0, 1.0
-        else:
-            ca, cb, r, e0a, e0b, e1a, e1b = 0.0, 0.0, 1.5, -1.5, 0.0, 0.0, -1.5
-        da, db = a - ca, b - cb
-        n = py_hypot(da, db)
-        if n > 0.0:
-            pa, pb = ca + r * da / n, cb + r * db / n
-            if k == 0:
-                ok = pa >= 0.0 and pb >= 0.0
-            elif k == 2:
-                ok = pa <= 0.0 and pb >= 1.0
-            else:
-                ok = pa <= 0.0 and pb <= 0.0
-            if ok:
-                return pa, pb
-    d0 = py_pow(e0a - a, 2.0) + py_pow(e0b - b, 2.0)
-    d1 = py_pow(e1a - a, 2.0) + py_pow(e1b - b, 2.0)
-    return (e1a, e1b) if d1 < d0 else (e0a, e0b)
-
-
-@kernel
-def clamp_to_solution_space(a: float, b: float) -> tuple[float, float, bool]:
-    """Move (a, b) (thesis units) onto the Fig. 3.7 boundary if outside; (a', b', clamped)."""
-    if in_solution_space(a, b):
-        return a, b, False
-    # The nearest of the five pieces' nearest points, the first of equals.
-    pa, pb = _nearest_on_piece(a, b, 0)
-    best = py_pow(pa - a, 2.0) + py_pow(pb - b, 2.0)
-    for k in range(1, 5):
-        qa, qb = _nearest_on_piece(a, b, k)
-        d = py_pow(qa - a, 2.0) + py_pow(qb - b, 2.0)
-        if d < best:
-            pa, pb, best = qa, qb, d
-    return pa, pb, True
-
-
-def solution_space_boundary(n: int = 60) -> np.ndarray:
-    """(M, 2) points (a, b) in thesis units tracing the closed Fig. 3.7 boundary."""
-    pts: list[tuple[float, float]] = []
-    for t in np.linspace(_PI / 2, 0.0, n):           # reach circle, top to right
-        pts.append((3 * math.cos(t), 3 * math.sin(t)))
-    for t in np.linspace(0.0, -_PI / 2, n):          # ellipse, right to bottom
-        pts.append((_E_A * math.cos(t), _E_B * math.sin(t)))
-    for t in np.linspace(-_PI / 2, -_PI, n):         # small circle, bottom to left
-        pts.append((1.5 * math.cos(t), 1.5 * math.sin(t)))
-    pts.append((-2.0, 1.0))                          # line b = -2a - 3
-    for t in np.linspace(_PI, _PI / 2, n):           # circle about (0, 1), left to top
-        pts.append((2 * math.cos(t), 1.0 + 2 * math.sin(t)))
-    return np.array(pts)
 
 
 # ----------------------------------------------------------------------------- the solver

@@ -295,7 +295,8 @@ class PalmEstimator:
         Hinv = P
         R, c = R0, c0
         for it in range(iterations):
-            r, rows, w = (first if it == 0 and not reacquire else self._residual_rows(R, c, meas, gate=not reacquire))[:3]
+            r, rows, w = (first if it == 0 and not reacquire
+                          else self._residual_rows(R, c, meas, gate=not reacquire))[:3]
             H = lam.copy()
             g = lam @ x
             if len(r):

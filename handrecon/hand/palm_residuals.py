@@ -16,7 +16,8 @@ import math
 import numpy as np
 
 from handrecon.core.jit import kernel
-from handrecon.hand.finger_ik import clamp_to_solution_space, coupled_angles, finger_fk, in_solution_space
+from handrecon.hand.finger_ik import coupled_angles, finger_fk
+from handrecon.hand.solution_space import clamp_to_solution_space, in_solution_space
 from handrecon.hand.pymath import py_hypot, py_pow
 
 # Order of the scalars in palm_residuals' ``params``.

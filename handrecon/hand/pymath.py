@@ -16,8 +16,9 @@ files of recorded takes stay the same). Two of Python's operations are not what 
   know and leaves alone.
 
 Python's ``max(a, b)`` / ``min(a, b)`` keep the first of equals: the kernels write them as
-``b if b > a else a`` / ``b if b < a else a``. Everything else the kernels use (``+ - * /``, ``sqrt``, ``sin``, ``cos``, ``atan2``, ``acos``)
-gives the same bits compiled as in Python: the same IEEE operations or the same libm calls.
+``b if b > a else a`` / ``b if b < a else a``. Everything else the kernels use (``+ - * /``,
+``sqrt``, ``sin``, ``cos``, ``atan2``, ``acos``) gives the same bits compiled as in Python: the
+same IEEE operations or the same libm calls.
 """
 
 from __future__ import annotations
