@@ -92,7 +92,7 @@ def _mcp_beyond(Ds, ps, tol: float, a: float, b: float) -> tuple[bool, float, fl
 
 @kernel
 def _push(out, sig, n: int, r: float, j0: float, j1: float, j2: float, j3: float,
-          j4: float, j5: float, s: float, kd: int) -> int:
+          j4: float, j5: float, s: float, kd: float) -> int:
     out[n, 0] = r
     out[n, 1], out[n, 2], out[n, 3], out[n, 4], out[n, 5], out[n, 6] = j0, j1, j2, j3, j4, j5
     out[n, 8] = kd
@@ -125,7 +125,7 @@ def palm_residuals(tips, marks, R, c, bases0, marks0, u, Ds, ps, params, far: fl
     """
     st, sm, m, hk, tol = params[0], params[1], params[2], params[3], params[4]
     sig = np.empty(out.shape[0])
-    n = 0
+    n = np.int64(0)  # a value, not the literal 0 (which would compile _push once more)
     used = rej = 0
     r00, r01, r02 = R[0, 0], R[0, 1], R[0, 2]
     r10, r11, r12 = R[1, 0], R[1, 1], R[1, 2]
@@ -144,7 +144,7 @@ def palm_residuals(tips, marks, R, c, bases0, marks0, u, Ds, ps, params, far: fl
             rej += 1
             continue
         used += 1
-        n = _push(out, sig, n, lx, 0.0, -dz, dy, -1.0, 0.0, 0.0, st, 0)  # g = e_x
+        n = _push(out, sig, n, lx, 0.0, -dz, dy, -1.0, 0.0, 0.0, st, 0.0)  # g = e_x
         # The bounds, in thesis units from the base. H's y and z are the camera's -Y and
         # -Z: a = -rel_z / u, b = -rel_y / u, so a violation growing along (ea, eb) has the
         # gradient (-eb, -ea) in (y, z).
@@ -157,12 +157,12 @@ def palm_residuals(tips, marks, R, c, bases0, marks0, u, Ds, ps, params, far: fl
             if uf * dist > m and dist > 1e-12:
                 rr, gy, gz = uf * dist - m, -db / dist, -da / dist
                 if rr <= far_b:
-                    n = _push(out, sig, n, rr, gy * dz - gz * dy, gz * dx, -gy * dx, 0.0, -gy, -gz, st, 1)
+                    n = _push(out, sig, n, rr, gy * dz - gz * dy, gz * dx, -gy * dx, 0.0, -gy, -gz, st, 1.0)
         hit, dist, ea, eb = _mcp_beyond(Ds, ps, tol, a, b)
         if hit and uf * dist > m:
             rr, gy, gz = uf * dist - m, -eb, -ea
             if rr <= far_b:
-                n = _push(out, sig, n, rr, gy * dz - gz * dy, gz * dx, -gy * dx, 0.0, -gy, -gz, st, 1)
+                n = _push(out, sig, n, rr, gy * dz - gz * dy, gz * dx, -gy * dx, 0.0, -gy, -gz, st, 1.0)
     tx, ty, tz = tips[0, 0], tips[0, 1], tips[0, 2]
     if math.isfinite(tx) and math.isfinite(ty) and math.isfinite(tz):
         # The thumb's shell [u, 3u] about its base.
@@ -181,7 +181,7 @@ def palm_residuals(tips, marks, R, c, bases0, marks0, u, Ds, ps, params, far: fl
         if sgn != 0.0 and rr <= far_b:
             gx, gy, gz = sgn * lx, sgn * ly, sgn * lz
             n = _push(out, sig, n, rr, gy * dz - gz * dy, gz * dx - gx * dz, gx * dy - gy * dx,
-                      -gx, -gy, -gz, st, 1)
+                      -gx, -gy, -gz, st, 1.0)
     for k in range(marks.shape[0]):
         mx, my, mz = marks[k, 0], marks[k, 1], marks[k, 2]
         if not (math.isfinite(mx) and math.isfinite(my) and math.isfinite(mz)):
@@ -196,9 +196,9 @@ def palm_residuals(tips, marks, R, c, bases0, marks0, u, Ds, ps, params, far: fl
             rej += 1
             continue
         used += 1
-        n = _push(out, sig, n, qx, 0.0, pz, -py, 1.0, 0.0, 0.0, sm, 0)
-        n = _push(out, sig, n, qy, -pz, 0.0, px, 0.0, 1.0, 0.0, sm, 0)
-        n = _push(out, sig, n, qz, py, -px, 0.0, 0.0, 0.0, 1.0, sm, 0)
+        n = _push(out, sig, n, qx, 0.0, pz, -py, 1.0, 0.0, 0.0, sm, 0.0)
+        n = _push(out, sig, n, qy, -pz, 0.0, px, 0.0, 1.0, 0.0, sm, 0.0)
+        n = _push(out, sig, n, qz, py, -px, 0.0, 0.0, 0.0, 1.0, sm, 0.0)
     # Huber: beyond huber_sigmas the weight falls as 1/|r| (the pull stays constant);
     # bounds also by Tukey's biweight, nothing at far_b. The held test: the planes' and
     # markers' Huber-clipped squares over sigma^2.
@@ -222,3 +222,13 @@ def palm_residuals(tips, marks, R, c, bases0, marks0, u, Ds, ps, params, far: fl
         out[i, 7] = wt / (s * s)
     nis = sq / planes / (st * st) if planes else math.nan
     return n, used, rej, nis, bound
+
+
+def warm_up() -> None:
+    """Compile, or load from numba's cache, :func:`palm_residuals` with the array types the
+    estimator passes (a live run should not compile at the first frame after the start pose)."""
+    mcp = McpBound((0.23, 1.73, 1.5), 0.1)
+    tips = np.array([[0.0, 0.0, 400.0]] * 5)
+    palm_residuals(tips, np.empty((0, 3)), np.eye(3), np.zeros(3), np.zeros((5, 3)), np.empty((0, 3)),
+                   np.full(5, 25.0), mcp.D, mcp.psi, np.ones(len(PARAMS)), 15.0, 6.0,
+                   np.empty((buffer_rows(0), 9)))

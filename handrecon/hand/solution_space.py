@@ -103,12 +103,11 @@ def clamp_to_solution_space(a: float, b: float) -> tuple[float, float, bool]:
     if in_solution_space(a, b):
         return a, b, False
     # The nearest of the five pieces' nearest points, the first of equals.
-    pa, pb = _nearest_on_piece(a, b, 0)
-    best = py_pow(pa - a, 2.0) + py_pow(pb - b, 2.0)
-    for k in range(1, 5):
+    pa = pb = best = 0.0
+    for k in range(5):
         qa, qb = _nearest_on_piece(a, b, k)
         d = py_pow(qa - a, 2.0) + py_pow(qb - b, 2.0)
-        if d < best:
+        if k == 0 or d < best:
             pa, pb, best = qa, qb, d
     return pa, pb, True
 

@@ -34,6 +34,7 @@ from handrecon.hand.finger_ik import (_finger_joints, _flag_text, _solve_plane, 
                                       in_solution_space, solve_finger, solve_finger_floats)
 from handrecon.hand.model import HandModel, base_layout, camera_to_hand, default_hand_model, hand_to_camera
 from handrecon.hand.palm import PalmConfig, PalmEstimator, PalmPose
+from handrecon.hand.palm_residuals import warm_up as warm_up_palm
 from handrecon.hand.thumb_ik import (AT_BASE_FLAG, _thumb_joints, solve_thumb, solve_thumb_floats, thumb_fk,
                                      thumb_params_from_direction)
 
@@ -306,8 +307,9 @@ def _solve_fingers(tips, seen, bases, u, c0, c1, c2, dift, max_iter, method, joi
     mm. Out, for the seen fingers: joints (5, 4, 3) mm in the left camera frame; info (5, 6):
     clamped, iterations, flag code (finger_ik's; the thumb's 1: target at its base), all
     joints finite, and the in-plane target used (a, b) thesis units."""
-    flat = np.empty((1, 12))
+    flat = np.empty((5, 12))
     no_trace = np.empty((0, 4))
+    p1 = seen[0] != seen[0]  # False, as a value: a literal would compile _solve_plane once more
     for i in range(5):
         if not seen[i]:
             continue
@@ -315,16 +317,16 @@ def _solve_fingers(tips, seen, bases, u, c0, c1, c2, dift, max_iter, method, joi
         tx, ty, tz = tips[i, 0], -tips[i, 1], -tips[i, 2]
         bx, by, bz = bases[i, 0], bases[i, 1], bases[i, 2]
         if i == 0:
-            clamped, at_base = _thumb_joints(flat, 0, tx, ty, tz, bx, by, bz, u[i])
+            clamped, at_base = _thumb_joints(flat, i, tx, ty, tz, bx, by, bz, u[i])
             info[i, 0], info[i, 1], info[i, 2] = clamped, 0, at_base
         else:
             p = _solve_plane((tz - bz) / u[i], (ty - by) / u[i], c0, c1, c2, dift, max_iter, method,
-                             False, no_trace)
-            _finger_joints(flat, 0, bx, by, bz, u[i], p)
+                             p1, no_trace)
+            _finger_joints(flat, i, bx, by, bz, u[i], p)
             info[i, 0], info[i, 1], info[i, 2], info[i, 4], info[i, 5] = p[6], p[5], p[9], p[3], p[4]
         finite = True
         for j in range(4):
-            x, y, z = flat[0, 3 * j], flat[0, 3 * j + 1], flat[0, 3 * j + 2]
+            x, y, z = flat[i, 3 * j], flat[i, 3 * j + 1], flat[i, 3 * j + 2]
             finite = finite and math.isfinite(x) and math.isfinite(y) and math.isfinite(z)
             joints[i, j, 0], joints[i, j, 1], joints[i, j, 2] = x, -y, -z
         info[i, 3] = finite
@@ -343,6 +345,7 @@ def warm_up() -> None:
                        0.23, 1.73, 1.5, 0.5, 24, method, np.empty((5, 4, 3)), np.zeros((5, 6)))
     solve_finger_floats((0.0, 60.0, 10.0), (0.0, 0.0, 0.0), 25.0)
     solve_thumb_floats((10.0, 40.0, 5.0), (0.0, 0.0, 0.0), 25.0)
+    warm_up_palm()
     _warm = True
 
 
