@@ -13,3 +13,10 @@ def test_after_a_warm_up_the_tracking_kernels_are_cached():
     warm_up()
     assert compiled_before("window_gate", "limb", "blob_moments")
     assert not compiled_before("window_gate", "no_such_module")
+
+
+def test_after_a_warm_up_the_hand_kernels_are_cached():
+    from handrecon.hand.solver import warm_up as warm_up_hand
+
+    warm_up_hand()
+    assert compiled_before("finger_ik", "solution_space", "thumb_ik", "solver", "palm_residuals", "pymath")
