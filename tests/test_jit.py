@@ -19,4 +19,4 @@ def test_after_a_warm_up_the_hand_kernels_are_cached():
     from handrecon.hand.solver import warm_up as warm_up_hand
 
     warm_up_hand()
-    assert compiled_before("finger_ik", "solution_space", "thumb_ik", "solver", "palm_residuals", "pymath")
+    assert compiled_before("finger_ik", "solution_space", "thumb_ik", "solver", "palm_residuals")

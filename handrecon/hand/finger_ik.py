@@ -58,7 +58,6 @@ from typing import NamedTuple
 import numpy as np
 
 from handrecon.core.jit import kernel
-from handrecon.hand.pymath import py_hypot, py_pow
 # The solution space lives in its own module; its three public names are this module's too.
 from handrecon.hand.solution_space import (clamp_to_solution_space, in_solution_space,  # noqa: F401
                                            solution_space_boundary)
@@ -306,7 +305,7 @@ def _solve_thesis(tA, tB, theta_t, D, c0, c1, c2, q, dift, max_iter, clamped, d_
             increase = theta1 < theta_t
         else:
             if d_from_p1:
-                d = py_hypot(tA - math.sin(theta1), tB - math.cos(theta1)) / 3.0
+                d = math.hypot(tA - math.sin(theta1), tB - math.cos(theta1)) / 3.0
                 q = c0 + c1 * d + c2 * d * d
             r = abs(al / be - q) if (be > 0.0 and al == al) else math.inf
             if ntr < trace.shape[0]:
@@ -325,7 +324,7 @@ def _solve_thesis(tA, tB, theta_t, D, c0, c1, c2, q, dift, max_iter, clamped, d_
         grow = increase == (theta1 > 0.0)
         theta1 = theta1 * 1.5 if grow else theta1 * 0.5
     if not have or not math.isfinite(br):
-        q = c0 + c1 * D / 3.0 + c2 * py_pow(D / 3.0, 2.0)
+        q = c0 + c1 * D / 3.0 + c2 * (D / 3.0) ** 2
         fb = _solve_root(tA, tB, theta_t, D, q, dift, max_iter, clamped, np.empty((0, 4)), np.int64(0))
         return (fb[0], fb[1], fb[2], fb[3], fb[4], fb[5] + n, fb[6], False, fb[8], _THESIS_FAILED, ntr)
     conv = br <= dift
@@ -338,7 +337,7 @@ def _solve_plane(a0: float, b0: float, c0: float, c1: float, c2: float, dift: fl
     """The finger search for the in-plane target (a0, b0), thesis units (validated input);
     method 0 root, 1 thesis. Returns the pose tuple (see above)."""
     tA, tB, clamped = clamp_to_solution_space(a0, b0)
-    D = py_hypot(tA, tB)
+    D = math.hypot(tA, tB)
     d = D / 3.0
     q = c0 + c1 * d + c2 * d * d
     if D < 1e-9:

@@ -4,8 +4,8 @@
 one pose: the four finger planes, the solution-space and MCP bounds, the thumb's shell, the
 palm markers, their robust weights, and the held test's statistics, in one call per pose
 (it was ~40 Python calls and small lists a frame). The arithmetic is that of the Python it
-replaced, operation for operation (``math.hypot`` and ``**`` through :mod:`handrecon.hand.pymath`),
-so the pose comes out bit for bit the same.
+replaced, operation for operation (compiled ``math.hypot`` and ``x ** 2`` may differ from
+CPython's in the last bit), so the pose agrees with it to rounding.
 """
 
 from __future__ import annotations
@@ -18,7 +18,6 @@ import numpy as np
 from handrecon.core.jit import kernel
 from handrecon.hand.finger_ik import coupled_angles, finger_fk
 from handrecon.hand.solution_space import clamp_to_solution_space, in_solution_space
-from handrecon.hand.pymath import py_hypot, py_pow
 
 # Order of the scalars in palm_residuals' ``params``.
 PARAMS = ("tip_sigma_mm", "marker_sigma_mm", "bound_margin_mm", "huber_sigmas", "mcp_tolerance_rad")
@@ -65,7 +64,7 @@ def _psi_table(coupling: tuple[float, float, float]) -> tuple[list[float], list[
 @kernel
 def _mcp_beyond(Ds, ps, tol: float, a: float, b: float) -> tuple[bool, float, float, float]:
     """(beyond, distance, ea, eb): McpBound.beyond as a kernel (beyond False: not beyond)."""
-    D = py_hypot(a, b)
+    D = math.hypot(a, b)
     if not (Ds[0] < D <= 3.0):  # outside the table: folded or out of reach
         return False, 0.0, 0.0, 0.0
     lo, hi = 0, Ds.shape[0]  # bisect_left
@@ -84,7 +83,7 @@ def _mcp_beyond(Ds, ps, tol: float, a: float, b: float) -> tuple[bool, float, fl
     if th >= -tol:
         return False, 0.0, 0.0, 0.0
     ga, gb = b / D2 - slope * a / D, -a / D2 - slope * b / D  # the gradient of theta1
-    n = py_hypot(ga, gb)
+    n = math.hypot(ga, gb)
     if n < 1e-12:
         return False, 0.0, 0.0, 0.0
     return True, (-tol - th) / n, -ga / n, -gb / n
@@ -153,7 +152,7 @@ def palm_residuals(tips, marks, R, c, bases0, marks0, u, Ds, ps, params, far: fl
         if not in_solution_space(a, b):
             pa, pb, _ = clamp_to_solution_space(a, b)
             da, db = a - pa, b - pb
-            dist = py_hypot(da, db)
+            dist = math.hypot(da, db)
             if uf * dist > m and dist > 1e-12:
                 rr, gy, gz = uf * dist - m, -db / dist, -da / dist
                 if rr <= far_b:
@@ -214,7 +213,7 @@ def palm_residuals(tips, marks, R, c, bases0, marks0, u, Ds, ps, params, far: fl
             if far_b < math.inf:
                 z = a / far_b
                 z = z if z < 1.0 else 1.0  # Python's min(1, .)
-                wt *= py_pow(1.0 - z * z, 2.0)
+                wt *= (1.0 - z * z) ** 2
         else:
             x = hk * st if hk * st < a else a  # Python's min(|r|, k)
             sq += x * x

@@ -4,8 +4,9 @@ In-plane coordinates (a, b) are thesis units from the finger's base (see
 :mod:`handrecon.hand.finger_ik`, whose docstring gives the region's curves). Compiled
 (:mod:`handrecon.core.jit`): the hand solver clamps every finger's target per frame, and the
 palm's estimator and the tracker's reach test the region too. Each function is the
-arithmetic of the Python it replaced, operation for operation (Python's ``**`` and
-``math.hypot`` through :mod:`handrecon.hand.pymath`), so the results are bit for bit the same.
+arithmetic of the Python it replaced, operation for operation; compiled ``math.hypot`` and
+``x ** 2`` may differ from CPython's in the last bit (about one case in 200), which no
+recorded take's points file shows (they agree to the file's 0.001 mm).
 """
 
 from __future__ import annotations
@@ -15,7 +16,6 @@ import math
 import numpy as np
 
 from handrecon.core.jit import kernel
-from handrecon.hand.pymath import py_hypot, py_pow
 
 _PI = math.pi
 
@@ -28,9 +28,9 @@ def in_solution_space(a: float, b: float) -> bool:
     if a >= 0.0:
         if b >= 0.0:
             return a * a + b * b <= 9.0
-        return py_pow(a / _E_A, 2.0) + py_pow(b / _E_B, 2.0) <= 1.0
+        return (a / _E_A) ** 2 + (b / _E_B) ** 2 <= 1.0
     if b >= 1.0:
-        return a * a + py_pow(b - 1.0, 2.0) <= 4.0
+        return a * a + (b - 1.0) ** 2 <= 4.0
     if b >= 0.0:
         return a >= -(b + 3.0) / 2.0
     return a * a + b * b <= 2.25
@@ -57,18 +57,18 @@ def _nearest_on_piece(a: float, b: float, k: int) -> tuple[float, float]:
         ea, eb = _E_A, _E_B
         for _ in range(6):
             x, y = ea * tx, eb * ty
-            ex = (ea * ea - eb * eb) * py_pow(tx, 3.0) / ea
-            ey = (eb * eb - ea * ea) * py_pow(ty, 3.0) / eb
+            ex = (ea * ea - eb * eb) * tx ** 3 / ea
+            ey = (eb * eb - ea * ea) * ty ** 3 / eb
             rx, ry = x - ex, y - ey
             qx, qy = px - ex, py - ey
-            r, q = py_hypot(rx, ry), py_hypot(qx, qy)
+            r, q = math.hypot(rx, ry), math.hypot(qx, qy)
             tx = (qx * r / q + ex) / ea
             tx = tx if tx > 0.0 else 0.0  # Python's min(1, max(0, .))
             tx = tx if tx < 1.0 else 1.0
             ty = (qy * r / q + ey) / eb
             ty = ty if ty > 0.0 else 0.0
             ty = ty if ty < 1.0 else 1.0
-            t = py_hypot(tx, ty)
+            t = math.hypot(tx, ty)
             tx, ty = tx / t, ty / t
         return ea * tx, -eb * ty
     if k == 1:
@@ -81,7 +81,7 @@ def _nearest_on_piece(a: float, b: float, k: int) -> tuple[float, float]:
         else:
             ca, cb, r, e0a, e0b, e1a, e1b = 0.0, 0.0, 1.5, -1.5, 0.0, 0.0, -1.5
         da, db = a - ca, b - cb
-        n = py_hypot(da, db)
+        n = math.hypot(da, db)
         if n > 0.0:
             pa, pb = ca + r * da / n, cb + r * db / n
             if k == 0:
@@ -92,8 +92,8 @@ def _nearest_on_piece(a: float, b: float, k: int) -> tuple[float, float]:
                 ok = pa <= 0.0 and pb <= 0.0
             if ok:
                 return pa, pb
-    d0 = py_pow(e0a - a, 2.0) + py_pow(e0b - b, 2.0)
-    d1 = py_pow(e1a - a, 2.0) + py_pow(e1b - b, 2.0)
+    d0 = (e0a - a) ** 2 + (e0b - b) ** 2
+    d1 = (e1a - a) ** 2 + (e1b - b) ** 2
     return (e1a, e1b) if d1 < d0 else (e0a, e0b)
 
 
@@ -106,7 +106,7 @@ def clamp_to_solution_space(a: float, b: float) -> tuple[float, float, bool]:
     pa = pb = best = 0.0
     for k in range(5):
         qa, qb = _nearest_on_piece(a, b, k)
-        d = py_pow(qa - a, 2.0) + py_pow(qb - b, 2.0)
+        d = (qa - a) ** 2 + (qb - b) ** 2
         if k == 0 or d < best:
             pa, pb, best = qa, qb, d
     return pa, pb, True

@@ -25,7 +25,6 @@ import numpy as np
 
 from handrecon.core.jit import kernel
 from handrecon.hand.finger_ik import floats3
-from handrecon.hand.pymath import py_hypot
 
 
 @dataclass
@@ -92,7 +91,7 @@ def _thumb_joints(out, i: int, tx: float, ty: float, tz: float, bx: float, by: f
         x, y, z = x * r / d, y * r / d, z * r / d
         d = r
         clamped = True
-    l_t = py_hypot(x, z)
+    l_t = math.hypot(x, z)
     th_lt = math.atan2(x, z)
     th_d = math.atan2(y, l_t)
     cd, sd = math.cos(th_d), math.sin(th_d)
