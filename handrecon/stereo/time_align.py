@@ -39,11 +39,15 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Sequence
 
+import numpy as np
+
 from handrecon.core.numeric import median
 from handrecon.stereo.offset_estimate import OffsetEstimator
+from handrecon.stereo.track_shift import shift_tracks
+from handrecon.stereo.track_shift import warm_up as _warm_shift
 
-__all__ = ["ALIGNED", "UNALIGNED", "Aligned", "ViewTrack", "align", "OffsetEstimator",
-           "PairTiming", "TimeSync"]
+__all__ = ["ALIGNED", "UNALIGNED", "Aligned", "ViewTrack", "align", "shifts", "warm_up",
+           "OffsetEstimator", "PairTiming", "TimeSync"]
 
 ALIGNED = "aligned"      # moved along its track to the target time
 UNALIGNED = "unaligned"  # no track that can say (new marker, gap): the observation as it was
@@ -292,6 +296,45 @@ def _missed(older, uvs: list[tuple[float, float]]) -> tuple[float, float]:
         av += ((vo - l0 * v0 - l1 * v1 - l2 * v2) / node) ** 2
     m = len(older)
     return math.sqrt(au / m), math.sqrt(av / m)
+
+
+def shifts(tracks: Sequence[ViewTrack], t_from: float, t_to: float
+           ) -> list[tuple[float, float, float] | None]:
+    """Per track, how it moves from time ``t_from`` to ``t_to`` (s): (du, dv px, the error
+    bound of v at ``t_to`` px), ``track.at(t_to)`` minus ``track.at(t_from)`` bit for
+    bit, or None where either is None. All tracks in one compiled call
+    (:mod:`handrecon.stereo.track_shift`); the tracks must share their settings."""
+    if not tracks:
+        return []
+    first = tracks[0]
+    w = first.window
+    ts: list[float] = []
+    uv: list[float] = []
+    info: list[float] = []
+    for tr in tracks:
+        if (tr.window, tr.min_samples, tr.max_ahead, tr.noise_px, tr.k_sigma) != (
+                w, first.min_samples, first.max_ahead, first.noise_px, first.k_sigma):
+            raise ValueError("shifts: the tracks' settings differ")
+        n = len(tr._t)
+        k = min(n, w)
+        ts += itertools.islice(reversed(tr._t), k)
+        for p in itertools.islice(reversed(tr._uv), k):
+            uv += p
+        if k < w:
+            ts += [0.0] * (w - k)
+            uv += [0.0] * (2 * (w - k))
+        info += (n, tr._period or 0.0)
+    m = len(tracks)
+    out = np.empty((m, 4))
+    params = np.array([w, first.min_samples, first.max_ahead, first.noise_px ** 2, first.k_sigma])
+    shift_tracks(np.array(ts).reshape(m, w), np.array(uv).reshape(m, w, 2),
+                 np.array(info).reshape(m, 2), float(t_from), float(t_to), params, 2.0, out)
+    return [(du, dv, ev) if ok else None for ok, du, dv, ev in out.tolist()]
+
+
+def warm_up() -> None:
+    """Compile, or load from numba's cache, the kernels time alignment runs."""
+    _warm_shift()
 
 
 def align(track: ViewTrack | None, t: float, uv: tuple[float, float]) -> Aligned:

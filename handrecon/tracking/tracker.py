@@ -38,7 +38,8 @@ from handrecon.markers.search import MAX_CANDIDATES, Candidate, find_candidates
 from handrecon.markers.segment import channel_luts, hsv_boxes
 from handrecon.stereo.pairing import pair_candidates, pair_groups
 from handrecon.stereo.rectify import Rectifier
-from handrecon.stereo.time_align import PairTiming, ViewTrack
+from handrecon.stereo.time_align import PairTiming, ViewTrack, shifts
+from handrecon.stereo.time_align import warm_up as sync_warm_up
 from handrecon.tracking.label import Scene, best_pair, dist, distance_to_camera, hand_excess, size_error
 from handrecon.tracking.look_recovery import find_by_look, find_near_prediction, find_on_row, looks_like
 from handrecon.tracking.search import project_region, rectified, region_points, row_bands
@@ -144,14 +145,9 @@ class StereoTracker:
             return self._unknown_offset_slack()
         if timing is None or abs(timing.target - timing.t_right) < 1e-6:
             return {}
-        out: dict[str, tuple[float, float, float] | None] = {}
-        for n, tr in self.right_tracks.items():
-            a0, a1 = tr.at(timing.t_right), tr.at(timing.target)
-            if a0 is None or a1 is None:
-                out[n] = None
-                continue
-            out[n] = (a1.uv[0] - a0.uv[0], a1.uv[1] - a0.uv[1], min(a1.err_uv[1], _MAX_ALIGN_ERR_PX))
-        return out
+        moved = shifts(list(self.right_tracks.values()), timing.t_right, timing.target)
+        return {n: None if s is None else (s[0], s[1], min(s[2], _MAX_ALIGN_ERR_PX))
+                for n, s in zip(self.right_tracks, moved)}
 
     def _unknown_offset_slack(self) -> dict[str, tuple[float, float, float]]:
         """While the cameras' offset is not known yet (no capture times, the motion not yet
@@ -811,3 +807,4 @@ def warm_up() -> None:
         saturation_sum(b, sat)
         weighted_moments(b, sat, lut)
     forward_neighbour_filter(blob, 3)
+    sync_warm_up()  # the time alignment's kernels (handrecon.stereo.time_align)
