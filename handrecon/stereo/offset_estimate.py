@@ -9,12 +9,16 @@ estimate.
 
 from __future__ import annotations
 
+import bisect
 import math
+from array import array
 from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
-if TYPE_CHECKING:  # only its observations are read: times, positions, segment
+from handrecon.stereo.offset_kernels import consistent, gn_terms, grid_cost, motion, pieces
+
+if TYPE_CHECKING:  # only its observations are read: rows_after, segment
     from handrecon.stereo.time_align import ViewTrack
 
 
@@ -24,33 +28,20 @@ class _Series:
     __slots__ = ("segment", "rt", "ry", "lt", "ly")
 
     def __init__(self, segment: int) -> None:
+        # Arrays of doubles: appended to per frame like lists, and read by numpy without
+        # a copy at a refresh (np.frombuffer).
         self.segment = segment
-        self.rt: list[float] = []
-        self.ry: list[float] = []
-        self.lt: list[float] = []
-        self.ly: list[float] = []
+        self.rt = array("d")  # right observations' times s, increasing
+        self.ry = array("d")  # their rows px
+        self.lt = array("d")  # left rows' times s, increasing
+        self.ly = array("d")  # their rows px
 
     def prune(self, t_min: float) -> None:
+        """Drop what is older than ``t_min`` (both time lists increase)."""
         for ts, ys in ((self.rt, self.ry), (self.lt, self.ly)):
-            k = 0
-            while k < len(ts) and ts[k] < t_min:
-                k += 1
-            if k:
+            if ts and ts[0] < t_min:
+                k = bisect.bisect_left(ts, t_min)
                 del ts[:k], ys[:k]
-
-
-def _group_median(values: np.ndarray, groups: np.ndarray, n: int, mask: np.ndarray) -> np.ndarray:
-    """(n,) median of ``values[mask]`` per group 0..n-1 (NaN for an empty group), one sort."""
-    v, g = values[mask], groups[mask]
-    order = np.lexsort((v, g))
-    v = v[order]
-    counts = np.bincount(g, minlength=n)
-    starts = np.cumsum(counts) - counts
-    lo = np.clip(starts + (counts - 1) // 2, 0, max(len(v) - 1, 0))
-    hi = np.clip(starts + counts // 2, 0, max(len(v) - 1, 0))
-    if len(v) == 0:
-        return np.full(n, np.nan)
-    return np.where(counts > 0, 0.5 * (v[lo] + v[hi]), np.nan)
 
 
 class OffsetEstimator:
@@ -123,11 +114,10 @@ class OffsetEstimator:
                 entry = (track, _Series(track.segment))
                 self._series[key] = entry
             ser = entry[1]
-            last = ser.rt[-1] if ser.rt else -math.inf
-            for t, (_, v) in zip(track.times, track.positions):
-                if t > last:
-                    ser.rt.append(t)
-                    ser.ry.append(v)
+            new = track.rows_after(ser.rt[-1] if ser.rt else -math.inf)
+            if new:
+                ser.rt.extend(new[0])
+                ser.ry.extend(new[1])
             ser.lt.append(t_left)
             ser.ly.append(float(y_left))
         t_min = t_left - self.window_s - 4 * self.max_offset_s
@@ -189,23 +179,18 @@ class OffsetEstimator:
         """Right observations of every series on one axis (series k shifted by 100 k s so
         one sorted array serves all), and the left rows whose instants they bracket."""
         t_now = self._t_now
-        rt, ry, rid, lt, ly, lid = [], [], [], [], [], []
-        k = 0
-        for _, ser in self._series.values():
-            if len(ser.rt) < 4 or not ser.lt:
-                continue
-            base = 100.0 * k
-            rt.append(np.asarray(ser.rt) - t_now + base)
-            ry.append(np.asarray(ser.ry))
-            rid.append(np.full(len(ser.rt), k))
-            lt.append(np.asarray(ser.lt) - t_now)
-            ly.append(np.asarray(ser.ly))
-            lid.append(np.full(len(ser.lt), k))
-            k += 1
-        if k == 0:
+        used = [ser for _, ser in self._series.values() if len(ser.rt) >= 4 and ser.lt]
+        if not used:
             return None
-        cat = np.concatenate
-        return cat(rt), cat(ry), cat(rid), cat(lt), cat(ly), cat(lid), k
+        k = len(used)
+        rid = np.repeat(np.arange(k), [len(ser.rt) for ser in used])
+        lid = np.repeat(np.arange(k), [len(ser.lt) for ser in used])
+
+        def joined(name: str) -> np.ndarray:
+            return np.concatenate([np.frombuffer(getattr(ser, name)) for ser in used])
+
+        return (joined("rt") - t_now + 100.0 * rid, joined("ry"), rid, joined("lt") - t_now,
+                joined("ly"), lid, k)
 
     def _consistent(self, rt: np.ndarray, ry: np.ndarray, rid: np.ndarray) -> np.ndarray:
         """(N,) bool: right observations that agree with the cubic through their four
@@ -213,34 +198,8 @@ class OffsetEstimator:
         checked. One wrong observation would otherwise spoil the four instants its
         interpolation serves. A wrong one also throws its neighbours' checks, by less:
         only the worst of its neighbourhood goes, and a second pass looks again."""
-        keep = np.ones(len(rt), bool)
-        for _ in range(2):
-            idx = np.flatnonzero(keep)
-            n = len(idx)
-            if n < 9:
-                break
-            t, y, g = rt[idx], ry[idx], rid[idx]
-            i = np.arange(2, n - 2)
-            nb = np.stack([i - 2, i - 1, i + 1, i + 2])
-            same = (g[nb] == g[i]).all(0)
-            if same.sum() < 8:
-                break
-            xs, ys, x = t[nb], y[nb], t[i]
-            w = np.ones((4, len(i)))  # Lagrange weights of the four neighbours at the middle
-            for a in range(4):
-                for b in range(4):
-                    if a != b:
-                        w[a] *= (x - xs[b]) / np.where(same, xs[a] - xs[b], 1.0)
-            r = np.zeros(n)
-            r[i] = np.where(same, np.abs(y[i] - (w * ys).sum(0)), 0.0)
-            scale = max(self.noise_px, 1.4826 * float(np.median(r[i][same])))
-            peak = np.zeros(n, bool)
-            peak[2:-2] = ((r[2:-2] >= r[1:-3]) & (r[2:-2] >= r[3:-1])
-                          & (r[2:-2] >= r[:-4]) & (r[2:-2] >= r[4:]))
-            bad = peak & (r > 6.0 * scale)
-            if not bad.any():
-                break
-            keep[idx[bad]] = False
+        keep = np.empty(len(rt), bool)
+        consistent(rt, ry, rid, self.noise_px, keep)
         return keep
 
     @staticmethod
@@ -248,39 +207,9 @@ class OffsetEstimator:
         """Per interval j (rt[j] <= x < rt[j+1]) of the right observations: whether the
         four around it (j-1 .. j+2) belong to one series without a gap over 2.2 periods,
         and the Newton coefficients of their cubic (x0, x1, x2, y0, d01, d012, d0123)."""
-        n = len(rt)
-        ok = np.zeros(n, bool)
-        coef = np.zeros((7, n))
-        if n < 4:
-            return ok, coef
-        i = np.arange(1, n - 2)
-        xs = np.stack([rt[i - 1], rt[i], rt[i + 1], rt[i + 2]])
-        ys = np.stack([ry[i - 1], ry[i], ry[i + 1], ry[i + 2]])
-        d = np.diff(xs, axis=0)
-        good = (rid[i - 1] == rid[i + 2]) & (d.max(0) <= 2.2 * period) & (d.min(0) > 0)
-        d = np.where(good, d, 1.0)
-        x0, x1, x2, x3 = xs
-        d01, d12, d23 = (ys[1] - ys[0]) / d[0], (ys[2] - ys[1]) / d[1], (ys[3] - ys[2]) / d[2]
-        d012 = (d12 - d01) / np.where(good, x2 - x0, 1.0)
-        d123 = (d23 - d12) / np.where(good, x3 - x1, 1.0)
-        d0123 = (d123 - d012) / np.where(good, x3 - x0, 1.0)
-        ok[i] = good
-        coef[:, i] = np.stack([x0, x1, x2, ys[0], d01, d012, d0123])
+        ok, coef = np.empty(len(rt), bool), np.empty((7, len(rt)))
+        pieces(rt, ry, rid, float(period), ok, coef)
         return ok, coef
-
-    @staticmethod
-    def _interp(R, x: np.ndarray, sid: np.ndarray):
-        """Right rows at local times x (..., N) of series sid (N,): value, derivative
-        (px/s) and valid (see :meth:`_pieces`)."""
-        rt, ok, coef = R
-        xg = x + 100.0 * sid
-        j = np.clip(np.searchsorted(rt, xg, side="right") - 1, 0, len(rt) - 1)
-        valid = ok[j]
-        x0, x1, x2, y0, d01, d012, d0123 = coef[:, j]
-        a, b, c = xg - x0, xg - x1, xg - x2
-        val = y0 + d01 * a + d012 * a * b + d0123 * a * b * c
-        der = d01 + d012 * (a + b) + d0123 * (b * c + a * c + a * b)
-        return val, der, valid
 
     def _refresh(self) -> None:
         self._refreshes += 1
@@ -288,13 +217,9 @@ class OffsetEstimator:
         if arr is None:
             return
         rt, ry, rid, lt, ly, lid, n_series = arr
-        same = np.diff(rid) == 0
-        gaps = np.diff(rt)
-        moving = same & (np.abs(np.diff(ry)) >= self.min_speed * gaps)
-        gaps = gaps[same & (gaps > 0)]
-        if gaps.size == 0 or moving.sum() < self.min_informative:
+        moving, period = motion(rt, ry, rid, self.min_speed)
+        if math.isnan(period) or moving < self.min_informative:
             return  # too little vertical motion to say anything: not worth the search
-        period = float(np.median(gaps))
         keep = self._consistent(rt, ry, rid)
         rt, ry, rid = rt[keep], ry[keep], rid[keep]
         R = (rt,) + self._pieces(rt, ry, rid, period)
@@ -309,18 +234,11 @@ class OffsetEstimator:
             self._fit(R, lt, ly, lid, n_series, cur, c1)
             return
         grid = np.arange(-self.max_offset_s, self.max_offset_s + 1e-9, 2e-3)
-        val, _, valid = self._interp(R, lt[None, :] - grid[:, None], lid)
-        use = valid.all(0)
-        if use.sum() < self.min_informative:
+        cost = np.empty(len(grid))
+        # Per hypothesis: the rows valid at every one, less their series' median (its row
+        # bias), squared and truncated (a wrong pair costs a constant), summed.
+        if grid_cost(*R, lt, ly, lid, grid, n_series, cost) < self.min_informative:
             return
-        res = ly[None, use] - val[:, use]
-        sid = lid[use]
-        cost = np.zeros(len(grid))
-        for k in range(n_series):
-            m = sid == k
-            if m.any():
-                r = res[:, m] - np.median(res[:, m], axis=1, keepdims=True)
-                cost += np.minimum(r ** 2, 9.0).sum(1)  # truncated: a wrong pair costs a constant
         b = int(np.argmin(cost))
         c0 = float(grid[b])
         if 0 < b < len(grid) - 1:
@@ -348,50 +266,37 @@ class OffsetEstimator:
         p = 2 + n_series
         theta = np.zeros(p)
         theta[0], theta[1] = c0, c1
-        onehot = np.zeros((len(lt), n_series))
-        onehot[np.arange(len(lt)), lid] = 1.0
         prior = np.zeros(p)
         keep = np.ones(n_series, bool)  # the series taken for the same marker (not a wrong pair)
+        J, JW, w, r = np.empty((len(lt), p)), np.empty((len(lt), p)), np.empty(len(lt)), np.empty(len(lt))
+        diag = np.diag_indices(p)
+        scale = 0.0
+        # Until the rows span most of the window the drift is not measurable (it trades
+        # off against the offset within a second of data): held at what it was.
+        span = float(lt.max() - lt.min()) if len(lt) else 0.0
         for it in range(iterations):
-            x = lt - theta[0] - theta[1] * lt
-            val, der, valid = self._interp(R, x, lid)
-            if valid.sum() < self.min_informative:
+            # Residuals, Tukey weights (scale: 1.48 MAD; each series' row bias and which
+            # series are a wrong pair, from where we start) and the Jacobian, compiled.
+            n_valid, scale = gn_terms(*R, lt, ly, lid, theta, it, keep, scale, self.noise_px,
+                                      self.min_informative, J, JW, w, r)
+            if n_valid < self.min_informative:
                 return None
-            r = ly - val
-            if it == 0:  # each series' row bias, from where we start
-                theta[2:] = np.nan_to_num(_group_median(r, lid, n_series, valid))
-            r = r - theta[2:][lid]
-            if it < 2:  # the scale settles with the biases; later steps only polish
-                m = valid & keep[lid]
-                scale = max(self.noise_px, 1.4826 * float(np.median(np.abs(r[m if m.any() else valid]))))
-            if it == 0:  # a wrong pair disagrees at every instant
-                keep = _group_median(np.abs(r), lid, n_series, valid) <= 4.0 * scale
-            u = r / (4.685 * scale)
-            w = np.where(valid & keep[lid] & (np.abs(u) < 1.0), (1.0 - u ** 2) ** 2, 0.0)
-            J = np.empty((len(lt), p))
-            J[:, 0] = der
-            J[:, 1] = der * lt
-            J[:, 2:] = -onehot
-            r = np.where(valid, r, 0.0)
-            JW = J.T * w
-            A = JW @ J
-            g = JW @ r
+            A = JW.T @ J  # JW: J's rows times their weights (J.T * w, transposed)
+            g = JW.T @ r
             # c1's Gaussian prior, in the units of the weighted squares; a tiny ridge
-            # keeps the biases of series that lost all weight determined. Until the rows
-            # span most of the window the drift is not measurable (it trades off against
-            # the offset within a second of data): held at what it was.
-            span = float(lt.max() - lt.min()) if len(lt) else 0.0
+            # keeps the biases of series that lost all weight determined.
             prior[1] = (scale / self.drift_prior) ** 2 if span >= 0.8 * self.window_s else 1e12
-            A[np.diag_indices(p)] += prior + 1e-9
+            A[diag] += prior + 1e-9
             g += prior * theta
             try:
                 step = -np.linalg.solve(A, g)
             except np.linalg.LinAlgError:
                 return None
-            step[0] = float(np.clip(step[0], -5e-3, 5e-3))
+            step[0] = min(max(float(step[0]), -5e-3), 5e-3)
             theta += step
             if abs(step[0]) < 1e-7 and abs(step[1]) < 1e-6:
                 break
+        der = J[:, 0]
         try:
             var0 = float(np.linalg.inv(A)[0, 0]) * scale ** 2
         except np.linalg.LinAlgError:

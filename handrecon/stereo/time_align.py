@@ -41,9 +41,9 @@ from typing import Sequence
 
 import numpy as np
 
-from handrecon.core.numeric import median
 from handrecon.stereo.offset_estimate import OffsetEstimator
 from handrecon.stereo.track_shift import shift_tracks
+from handrecon.stereo.offset_kernels import warm_up as _warm_offset
 from handrecon.stereo.track_shift import warm_up as _warm_shift
 
 __all__ = ["ALIGNED", "UNALIGNED", "Aligned", "ViewTrack", "align", "shifts", "warm_up",
@@ -142,6 +142,17 @@ class ViewTrack:
         """Median spacing of the observations, seconds (None with fewer than two)."""
         return self._period
 
+    def rows_after(self, t: float) -> tuple[list[float], list[float]] | None:
+        """The observations newer than ``t`` (s), oldest first: (times s, rows px), or None
+        when there are none (the offset estimator takes only what it has not seen)."""
+        ts, uv = self._t, self._uv
+        k = len(ts)
+        while k and ts[k - 1] > t:
+            k -= 1
+        if k == len(ts):
+            return None
+        return list(itertools.islice(ts, k, None)), [p[1] for p in itertools.islice(uv, k, None)]
+
     def clear(self) -> None:
         self._t.clear()
         self._uv.clear()
@@ -172,7 +183,13 @@ class ViewTrack:
                 self._dt.append(t - last)
         self._t.append(t)
         self._uv.append((u, v))
-        self._period = median(self._dt) if self._dt else None
+        dt = self._dt
+        if dt:  # the median (as core.numeric's), inline: a push per marker per pair
+            o = sorted(dt)
+            m = len(o) // 2
+            self._period = o[m] if len(o) % 2 else 0.5 * (o[m - 1] + o[m])
+        else:
+            self._period = None
 
     def at(self, t: float) -> Aligned | None:
         """The position at time ``t`` (s) with its error bound, or None (see the class)."""
@@ -335,6 +352,7 @@ def shifts(tracks: Sequence[ViewTrack], t_from: float, t_to: float
 def warm_up() -> None:
     """Compile, or load from numba's cache, the kernels time alignment runs."""
     _warm_shift()
+    _warm_offset()
 
 
 def align(track: ViewTrack | None, t: float, uv: tuple[float, float]) -> Aligned:
