@@ -11,12 +11,13 @@ triangulated.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
 
 _CRIT = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 1e-10)
+_MEMO_POINTS = 2048  # per view; forgotten all at once beyond (a few seconds of blob centres)
 
 
 @dataclass
@@ -33,6 +34,8 @@ class Rectifier:
     R2: np.ndarray
     P2: np.ndarray
     Q: np.ndarray | None = None
+    # Per view: raw point (x, y) -> its rectified [u, v], for points mapped recently.
+    _memo: tuple[dict, dict] = field(default_factory=lambda: ({}, {}), init=False, repr=False, compare=False)
 
     @classmethod
     def from_calibration(cls, calib) -> "Rectifier":
@@ -47,19 +50,33 @@ class Rectifier:
                                                   rig.size, rig.R, rig.T.reshape(3, 1), alpha=alpha)
         return cls(rig.left.K, rig.left.dist, R1, P1, rig.right.K, rig.right.dist, R2, P2, Q)
 
-    def _rect(self, uv: np.ndarray, K, D, R, P) -> np.ndarray:
-        uv = np.asarray(uv, np.float64).reshape(-1, 1, 2)
+    def _rect(self, uv: np.ndarray, K, D, R, P, memo: dict) -> np.ndarray:
+        uv = np.asarray(uv, np.float64).reshape(-1, 2)
         if len(uv) == 0:
             return np.zeros((0, 2))
-        return cv2.undistortPoints(uv, K, D, R=R, P=P, criteria=_CRIT).reshape(-1, 2)
+        # The iterated undistortion costs ~5 us a point, and a pair maps the same blob
+        # centres several times (labelling, the right tracks, the offset's rows): each
+        # point's result is remembered. Exact: OpenCV maps every point on its own, so a
+        # point's result does not depend on the batch it came in.
+        keys = [(x, y) for x, y in uv.tolist()]
+        out = [memo.get(k) for k in keys]
+        miss = [i for i, o in enumerate(out) if o is None]
+        if miss:
+            pts = uv if len(miss) == len(keys) else uv[miss]
+            got = cv2.undistortPoints(pts.reshape(-1, 1, 2), K, D, R=R, P=P, criteria=_CRIT)
+            if len(memo) > _MEMO_POINTS:
+                memo.clear()
+            for i, g in zip(miss, got.reshape(-1, 2).tolist()):
+                out[i] = memo[keys[i]] = g
+        return np.array(out)
 
     def left(self, uv: np.ndarray) -> np.ndarray:
         """(N, 2) raw left pixels -> (N, 2) rectified left pixels."""
-        return self._rect(uv, self.K1, self.D1, self.R1, self.P1)
+        return self._rect(uv, self.K1, self.D1, self.R1, self.P1, self._memo[0])
 
     def right(self, uv: np.ndarray) -> np.ndarray:
         """(N, 2) raw right pixels -> (N, 2) rectified right pixels."""
-        return self._rect(uv, self.K2, self.D2, self.R2, self.P2)
+        return self._rect(uv, self.K2, self.D2, self.R2, self.P2, self._memo[1])
 
     def _raw(self, uv: np.ndarray, K, D, R, P) -> np.ndarray:
         uv = np.asarray(uv, np.float64).reshape(-1, 2)
