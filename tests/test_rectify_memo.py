@@ -42,3 +42,16 @@ def test_the_views_remember_apart_and_empty_input_is_empty():
     assert not np.array_equal(left, right)  # the same pixel in two cameras
     assert np.array_equal(rect.left(p), left) and np.array_equal(rect.right(p), right)
     assert rect.left(np.zeros((0, 2))).shape == (0, 2)
+
+
+def test_point_lists_give_opencvs_result():
+    rect = _rig_rectifier()
+    rng = np.random.default_rng(9)
+    pts = rng.uniform([0, 0], [640, 480], (12, 2))
+    rect.left(pts[:5])  # some remembered, some not
+    for f, K, D, R, P in ((rect.left_points, rect.K1, rect.D1, rect.R1, rect.P1),
+                          (rect.right_points, rect.K2, rect.D2, rect.R2, rect.P2)):
+        got = f([(float(x), float(y)) for x, y in pts])
+        want = cv2.undistortPoints(pts.reshape(-1, 1, 2), K, D, R=R, P=P, criteria=_CRIT).reshape(-1, 2)
+        assert np.array_equal(np.array(got), want)
+        assert f([]) == []

@@ -121,11 +121,14 @@ class OffsetEstimator:
             ser.lt.append(t_left)
             ser.ly.append(float(y_left))
         t_min = t_left - self.window_s - 4 * self.max_offset_s
-        for key in list(self._series):
-            ser = self._series[key][1]
-            ser.prune(t_min)
-            if not ser.lt and not ser.rt:
-                del self._series[key]
+        gone = []
+        for key, (_, ser) in self._series.items():
+            if (ser.rt and ser.rt[0] < t_min) or (ser.lt and ser.lt[0] < t_min):
+                ser.prune(t_min)
+                if not ser.lt and not ser.rt:
+                    gone.append(key)
+        for key in gone:
+            del self._series[key]
         self._frames += 1
         self._since += 1
         due = self.refresh_frames if self._est is not None else self.search_frames

@@ -54,21 +54,27 @@ class Rectifier:
         uv = np.asarray(uv, np.float64).reshape(-1, 2)
         if len(uv) == 0:
             return np.zeros((0, 2))
+        return np.array(self._rect_points([(x, y) for x, y in uv.tolist()], K, D, R, P, memo, uv))
+
+    @staticmethod
+    def _rect_points(keys: list[tuple[float, float]], K, D, R, P, memo: dict,
+                     uv: np.ndarray | None = None) -> list[list[float]]:
         # The iterated undistortion costs ~5 us a point, and a pair maps the same blob
         # centres several times (labelling, the right tracks, the offset's rows): each
         # point's result is remembered. Exact: OpenCV maps every point on its own, so a
         # point's result does not depend on the batch it came in.
-        keys = [(x, y) for x, y in uv.tolist()]
         out = [memo.get(k) for k in keys]
         miss = [i for i, o in enumerate(out) if o is None]
         if miss:
+            if uv is None:
+                uv = np.array(keys, np.float64).reshape(-1, 2)
             pts = uv if len(miss) == len(keys) else uv[miss]
             got = cv2.undistortPoints(pts.reshape(-1, 1, 2), K, D, R=R, P=P, criteria=_CRIT)
             if len(memo) > _MEMO_POINTS:
                 memo.clear()
             for i, g in zip(miss, got.reshape(-1, 2).tolist()):
                 out[i] = memo[keys[i]] = g
-        return np.array(out)
+        return out
 
     def left(self, uv: np.ndarray) -> np.ndarray:
         """(N, 2) raw left pixels -> (N, 2) rectified left pixels."""
@@ -77,6 +83,15 @@ class Rectifier:
     def right(self, uv: np.ndarray) -> np.ndarray:
         """(N, 2) raw right pixels -> (N, 2) rectified right pixels."""
         return self._rect(uv, self.K2, self.D2, self.R2, self.P2, self._memo[1])
+
+    def left_points(self, pts: list[tuple[float, float]]) -> list[list[float]]:
+        """:meth:`left` for a list of (x, y) raw px, as a list of [u, v] rectified px
+        (for per-frame code with a handful of points: no arrays either way)."""
+        return self._rect_points(pts, self.K1, self.D1, self.R1, self.P1, self._memo[0]) if pts else []
+
+    def right_points(self, pts: list[tuple[float, float]]) -> list[list[float]]:
+        """:meth:`right` for a list of (x, y) raw px, as a list of [u, v] rectified px."""
+        return self._rect_points(pts, self.K2, self.D2, self.R2, self.P2, self._memo[1]) if pts else []
 
     def _raw(self, uv: np.ndarray, K, D, R, P) -> np.ndarray:
         uv = np.asarray(uv, np.float64).reshape(-1, 2)

@@ -147,6 +147,10 @@ class ViewTrack:
         when there are none (the offset estimator takes only what it has not seen)."""
         ts, uv = self._t, self._uv
         k = len(ts)
+        if not k or ts[-1] <= t:
+            return None
+        if k == 1 or ts[-2] <= t:  # the usual: this frame's one observation
+            return [ts[-1]], [uv[-1][1]]
         while k and ts[k - 1] > t:
             k -= 1
         if k == len(ts):
@@ -325,12 +329,12 @@ def shifts(tracks: Sequence[ViewTrack], t_from: float, t_to: float
         return []
     first = tracks[0]
     w = first.window
+    settings = (w, first.min_samples, first.max_ahead, first.noise_px, first.k_sigma)
     ts: list[float] = []
     uv: list[float] = []
     info: list[float] = []
     for tr in tracks:
-        if (tr.window, tr.min_samples, tr.max_ahead, tr.noise_px, tr.k_sigma) != (
-                w, first.min_samples, first.max_ahead, first.noise_px, first.k_sigma):
+        if (tr.window, tr.min_samples, tr.max_ahead, tr.noise_px, tr.k_sigma) != settings:
             raise ValueError("shifts: the tracks' settings differ")
         n = len(tr._t)
         k = min(n, w)
@@ -342,10 +346,13 @@ def shifts(tracks: Sequence[ViewTrack], t_from: float, t_to: float
             uv += [0.0] * (2 * (w - k))
         info += (n, tr._period or 0.0)
     m = len(tracks)
+    # One array for all three inputs (numpy's per-call cost is the most of this), viewed apart.
+    flat = np.array(ts + uv + info + [w, first.min_samples, first.max_ahead, first.noise_px ** 2,
+                                      first.k_sigma])
     out = np.empty((m, 4))
-    params = np.array([w, first.min_samples, first.max_ahead, first.noise_px ** 2, first.k_sigma])
-    shift_tracks(np.array(ts).reshape(m, w), np.array(uv).reshape(m, w, 2),
-                 np.array(info).reshape(m, 2), float(t_from), float(t_to), params, 2.0, out)
+    shift_tracks(flat[:m * w].reshape(m, w), flat[m * w:3 * m * w].reshape(m, w, 2),
+                 flat[3 * m * w:3 * m * w + 2 * m].reshape(m, 2), float(t_from), float(t_to),
+                 flat[3 * m * w + 2 * m:], 2.0, out)
     return [(du, dv, ev) if ok else None for ok, du, dv, ev in out.tolist()]
 
 

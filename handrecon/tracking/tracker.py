@@ -198,16 +198,18 @@ class StereoTracker:
                 todo.append((n, bl, br, False))
         if not todo:
             return
-        # One mapping per view for all markers (numpy's per-call cost exceeds five points').
-        ur = self.rect.right(np.array([br.uv for _, _, br, _ in todo])).tolist()
+        # One mapping per view for all markers, as plain lists (the centres were mapped
+        # earlier in the pair: Rectifier remembers them).
+        ur = self.rect.right_points([(float(br.uv[0]), float(br.uv[1])) for _, _, br, _ in todo])
         rows = [k for k, (_, bl, br, _) in enumerate(todo) if bl is not None and bl.limb and br.limb
                 and bl.found_by == br.found_by == "window"]
-        yl = self.rect.left(np.array([todo[k][1].uv for k in rows]))[:, 1].tolist() if rows else []
+        yl = [p[1] for p in self.rect.left_points([(float(todo[k][1].uv[0]), float(todo[k][1].uv[1]))
+                                                    for k in rows])]
         for k, (n, _, _, jumped) in enumerate(todo):
             tr = self.right_tracks[n]
             if jumped:
                 tr.clear()  # found elsewhere than its window: another run of its track
-            tr.push(t_right, (ur[k][0], ur[k][1]))
+            tr.push(t_right, ur[k])
         # Rows for the offset from limb-measured window blobs only: a centre found by its
         # look (its highlight elsewhere on the ball) or a mask's centroid carries a bias of
         # its own, which the motion would turn into a false offset.
