@@ -11,7 +11,7 @@ def median(values: Iterable[float]) -> float:
     """Median of a handful of floats in plain Python: ``np.median`` costs ~30-50 us a call
     (and its first call imports ``numpy.ma``, ~17 ms), which per-frame code pays many
     times. Raises ValueError on no values."""
-    o = sorted(float(v) for v in values)
+    o = sorted(map(float, values))  # map: a generator costs ~1 us more on a handful
     if not o:
         raise ValueError("median of no values")
     m = len(o) // 2

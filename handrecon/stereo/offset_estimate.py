@@ -10,8 +10,8 @@ estimate.
 from __future__ import annotations
 
 import bisect
+import itertools
 import math
-from array import array
 from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
@@ -28,13 +28,11 @@ class _Series:
     __slots__ = ("segment", "rt", "ry", "lt", "ly")
 
     def __init__(self, segment: int) -> None:
-        # Arrays of doubles: appended to per frame like lists, and read by numpy without
-        # a copy at a refresh (np.frombuffer).
         self.segment = segment
-        self.rt = array("d")  # right observations' times s, increasing
-        self.ry = array("d")  # their rows px
-        self.lt = array("d")  # left rows' times s, increasing
-        self.ly = array("d")  # their rows px
+        self.rt: list[float] = []  # right observations' times s, increasing
+        self.ry: list[float] = []  # their rows px
+        self.lt: list[float] = []  # left rows' times s, increasing
+        self.ly: list[float] = []  # their rows px
 
     def prune(self, t_min: float) -> None:
         """Drop what is older than ``t_min`` (both time lists increase)."""
@@ -190,7 +188,7 @@ class OffsetEstimator:
         lid = np.repeat(np.arange(k), [len(ser.lt) for ser in used])
 
         def joined(name: str) -> np.ndarray:
-            return np.concatenate([np.frombuffer(getattr(ser, name)) for ser in used])
+            return np.array(list(itertools.chain.from_iterable(getattr(ser, name) for ser in used)))
 
         return (joined("rt") - t_now + 100.0 * rid, joined("ry"), rid, joined("lt") - t_now,
                 joined("ly"), lid, k)

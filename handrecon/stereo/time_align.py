@@ -41,9 +41,10 @@ from typing import Sequence
 
 import numpy as np
 
+from handrecon.core.numeric import median
 from handrecon.stereo.offset_estimate import OffsetEstimator
-from handrecon.stereo.track_shift import shift_tracks
 from handrecon.stereo.offset_kernels import warm_up as _warm_offset
+from handrecon.stereo.track_shift import shift_tracks
 from handrecon.stereo.track_shift import warm_up as _warm_shift
 
 __all__ = ["ALIGNED", "UNALIGNED", "Aligned", "ViewTrack", "align", "shifts", "warm_up",
@@ -187,13 +188,7 @@ class ViewTrack:
                 self._dt.append(t - last)
         self._t.append(t)
         self._uv.append((u, v))
-        dt = self._dt
-        if dt:  # the median (as core.numeric's), inline: a push per marker per pair
-            o = sorted(dt)
-            m = len(o) // 2
-            self._period = o[m] if len(o) % 2 else 0.5 * (o[m - 1] + o[m])
-        else:
-            self._period = None
+        self._period = median(self._dt) if self._dt else None
 
     def at(self, t: float) -> Aligned | None:
         """The position at time ``t`` (s) with its error bound, or None (see the class)."""
