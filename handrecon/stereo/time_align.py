@@ -117,6 +117,7 @@ class ViewTrack:
         self.window, self.min_samples = int(window), int(min_samples)
         self.max_ahead, self.max_gap = float(max_ahead), float(max_gap)
         self.noise_px, self.k_sigma = float(noise_px), float(k_sigma)
+        self._settings = (self.window, self.min_samples, self.max_ahead, self.noise_px, self.k_sigma)
         self._t: deque[float] = deque(maxlen=int(history))
         self._uv: deque[tuple[float, float]] = deque(maxlen=int(history))
         self.segment = 0  # +1 at every clear(): observations before it belong to another run
@@ -323,31 +324,23 @@ def shifts(tracks: Sequence[ViewTrack], t_from: float, t_to: float
     if not tracks:
         return []
     first = tracks[0]
-    w = first.window
-    settings = (w, first.min_samples, first.max_ahead, first.noise_px, first.k_sigma)
-    ts: list[float] = []
-    uv: list[float] = []
-    info: list[float] = []
+    settings, history = first._settings, first._t.maxlen
+    pad = [0.0] * (2 * history)
+    # One flat list, one array: numpy's per-call cost is most of this, and more so with
+    # the caches cold (the frame's decoding and detection ran just before).
+    flat: list[float] = []
     for tr in tracks:
-        if (tr.window, tr.min_samples, tr.max_ahead, tr.noise_px, tr.k_sigma) != settings:
+        if tr._settings != settings:
             raise ValueError("shifts: the tracks' settings differ")
         n = len(tr._t)
-        k = min(n, w)
-        ts += itertools.islice(reversed(tr._t), k)
-        for p in itertools.islice(reversed(tr._uv), k):
-            uv += p
-        if k < w:
-            ts += [0.0] * (w - k)
-            uv += [0.0] * (2 * (w - k))
-        info += (n, tr._period or 0.0)
-    m = len(tracks)
-    # One array for all three inputs (numpy's per-call cost is the most of this), viewed apart.
-    flat = np.array(ts + uv + info + [w, first.min_samples, first.max_ahead, first.noise_px ** 2,
-                                      first.k_sigma])
-    out = np.empty((m, 4))
-    shift_tracks(flat[:m * w].reshape(m, w), flat[m * w:3 * m * w].reshape(m, w, 2),
-                 flat[3 * m * w:3 * m * w + 2 * m].reshape(m, 2), float(t_from), float(t_to),
-                 flat[3 * m * w + 2 * m:], 2.0, out)
+        flat += (n, tr._period or 0.0)
+        flat += tr._t
+        flat += pad[:history - n]
+        flat += itertools.chain.from_iterable(tr._uv)
+        flat += pad[:2 * (history - n)]
+    w, min_samples, max_ahead, noise_px, k_sigma = settings
+    out = shift_tracks(np.fromiter(flat, float, len(flat)), len(tracks), history, w, min_samples,
+                       max_ahead, noise_px ** 2, k_sigma, float(t_from), float(t_to), 2.0)
     return [(du, dv, ev) if ok else None for ok, du, dv, ev in out.tolist()]
 
 

@@ -114,42 +114,49 @@ def _at(ts: np.ndarray, uv: np.ndarray, k: int, period: float, t: float, var: fl
 
 
 @kernel
-def shift_tracks(ts: np.ndarray, uv: np.ndarray, info: np.ndarray, t_from: float, t_to: float,
-                 params: np.ndarray, two: float, out: np.ndarray) -> None:
-    """Each of M tracks moved from ``t_from`` to ``t_to`` (s).
+def shift_tracks(flat: np.ndarray, m: int, history: int, window: int, min_samples: int,
+                 max_ahead: float, var: float, k_sigma: float, t_from: float, t_to: float,
+                 two: float) -> np.ndarray:
+    """Each of ``m`` tracks moved from ``t_from`` to ``t_to`` (s).
 
-    ts: (M, W) observation times s, newest first; uv: (M, W, 2) their positions px;
-    info: (M, 2) per track (observations held, frame period s or 0 when unknown);
-    params: (window, min_samples, max_ahead, noise variance px^2, k_sigma);
-    out: (M, 4) per track (1 or 0: it could say at both times, du, dv px, the error
-    bound of v at ``t_to`` px).
+    flat: per track, ``2 + 3 history`` values: observations held n, frame period s (0
+    when unknown), the n observation times s oldest first (padded to ``history``), their
+    positions u0, v0, u1, v1, ... px (padded to 2 ``history``); ``var``: the noise
+    variance px^2. Returns (m, 4): per track 1 or 0 (it could say at both times), du, dv
+    px, the error bound of v at ``t_to`` px.
     """
-    window, min_samples = int(params[0]), int(params[1])
-    max_ahead, var, k_sigma = params[2], params[3], params[4]
+    out = np.zeros((m, 4))
     g = np.empty((3, window))
     a0 = np.empty(4)
     a1 = np.empty(4)
-    for m in range(ts.shape[0]):
-        out[m, 0] = 0.0
-        n = int(info[m, 0])
-        period = info[m, 1]
+    ts = np.empty(window)
+    uv = np.empty((window, 2))
+    rec = 2 + 3 * history
+    for j in range(m):
+        base = j * rec
+        n = int(flat[base])
+        period = flat[base + 1]
         if n < min_samples or not period > 0.0:
             continue
         k = min(n, window)
-        tn, t_old = ts[m, 0], ts[m, k - 1]
+        for i in range(k):  # newest first
+            o = n - 1 - i
+            ts[i] = flat[base + 2 + o]
+            uv[i, 0] = flat[base + 2 + history + 2 * o]
+            uv[i, 1] = flat[base + 3 + history + 2 * o]
+        tn, t_old = ts[0], ts[k - 1]
         if (t_from - tn > max_ahead * period or t_to - tn > max_ahead * period
                 or t_from < t_old - _SAME_T or t_to < t_old - _SAME_T):
             continue
-        _at(ts[m, :k], uv[m, :k], k, period, t_from, var, k_sigma, two, g[:, :k], a0)
-        _at(ts[m, :k], uv[m, :k], k, period, t_to, var, k_sigma, two, g[:, :k], a1)
-        out[m, 0] = 1.0
-        out[m, 1], out[m, 2], out[m, 3] = a1[0] - a0[0], a1[1] - a0[1], a1[3]
+        _at(ts[:k], uv[:k], k, period, t_from, var, k_sigma, two, g[:, :k], a0)
+        _at(ts[:k], uv[:k], k, period, t_to, var, k_sigma, two, g[:, :k], a1)
+        out[j, 0] = 1.0
+        out[j, 1], out[j, 2], out[j, 3] = a1[0] - a0[0], a1[1] - a0[1], a1[3]
+    return out
 
 
 def warm_up() -> None:
     """Compile (or load from the cache) :func:`shift_tracks` with the types it is called with."""
-    ts = np.array([[0.2, 0.1, 0.0, -0.1, -0.2]])
-    uv = np.zeros((1, 5, 2))
-    uv[0, :, 1] = (2.0, 1.0, 0.0, -1.0, -2.5)
-    shift_tracks(ts, uv, np.array([[5.0, 0.1]]), 0.22, 0.25,
-                 np.array([5.0, 3.0, 1.5, 0.0225, 2.0]), 2.0, np.empty((1, 4)))
+    t = [0.0, 0.1, 0.2, 0.3, 0.4]
+    uv = [0.0, 0.0, 0.0, 1.0, 0.0, 2.0, 0.0, 2.5, 0.0, 3.5]
+    shift_tracks(np.array([5.0, 0.1] + t + uv), 1, 5, 5, 3, 1.5, 0.0225, 2.0, 0.42, 0.45, 2.0)
