@@ -61,12 +61,31 @@ def interp(rt: np.ndarray, ok: np.ndarray, coef: np.ndarray, x: np.ndarray, sid:
 
 
 @kernel
-def _median_sorted(v: np.ndarray) -> float:
-    """Median of sorted ``v`` (n > 0), as numpy's (the mean of the two middle ones)."""
-    n = v.shape[0]
+def _sift(a: np.ndarray, start: int, end: int) -> None:
+    root = start
+    while 2 * root + 1 <= end:
+        child = 2 * root + 1
+        if child + 1 <= end and a[child] < a[child + 1]:
+            child += 1
+        if a[root] < a[child]:
+            a[root], a[child] = a[child], a[root]
+            root = child
+        else:
+            return
+
+
+@kernel
+def _median(a: np.ndarray, n: int) -> float:
+    """Median of ``a[:n]`` (n > 0, reordered in place), as numpy's: the middle value, or
+    the mean of the two middle ones. A heap sort: numba's np.sort takes seconds to compile."""
+    for start in range((n - 2) // 2, -1, -1):
+        _sift(a, start, n - 1)
+    for end in range(n - 1, 0, -1):
+        a[0], a[end] = a[end], a[0]
+        _sift(a, 0, end - 1)
     if n % 2:
-        return v[n // 2]
-    return (v[n // 2 - 1] + v[n // 2]) / 2.0
+        return a[n // 2]
+    return (a[n // 2 - 1] + a[n // 2]) / 2.0
 
 
 @kernel
@@ -85,32 +104,47 @@ def grid_cost(rt: np.ndarray, ok: np.ndarray, coef: np.ndarray, lt: np.ndarray, 
             if not ok[j]:
                 use[i] = False
             val[g, i] = _value(coef, j, xg)
-    idx = np.flatnonzero(use)
+    used = 0
+    for i in range(N):
+        if use[i]:
+            used += 1
     cost[:] = 0.0
+    members = np.empty(N, np.int64)
+    row = np.empty(N)
+    tmp = np.empty(N)
     for k in range(n_series):
-        members = idx[lid[idx] == k]
-        m = members.shape[0]
+        m = 0
+        for i in range(N):
+            if use[i] and lid[i] == k:
+                members[m] = i
+                m += 1
         if m == 0:
             continue
-        row = np.empty(m)
         for g in range(G):
             for q in range(m):
                 row[q] = ly[members[q]] - val[g, members[q]]
-            med = _median_sorted(np.sort(row))
+                tmp[q] = row[q]
+            med = _median(tmp, m)  # tmp reordered; row keeps numpy's order for the sum
             total = 0.0  # in order: numpy sums these rows (strided) so
             for q in range(m):
                 r = row[q] - med
                 total += min(r * r, 9.0)
             cost[g] += total
-    return idx.shape[0]
+    return used
 
 
 @kernel
-def _group_median(values: np.ndarray, lid: np.ndarray, mask: np.ndarray, n: int, out: np.ndarray) -> None:
-    """(n,) median of ``values[mask]`` per series (NaN for an empty one) into ``out``."""
+def _group_median(values: np.ndarray, lid: np.ndarray, mask: np.ndarray, n: int, out: np.ndarray,
+                  buf: np.ndarray) -> None:
+    """(n,) median of ``values[mask]`` per series (NaN for an empty one) into ``out``;
+    ``buf``: (N,) scratch."""
     for k in range(n):
-        sel = values[mask & (lid == k)]
-        out[k] = _median_sorted(np.sort(sel)) if sel.shape[0] else np.nan
+        c = 0
+        for i in range(values.shape[0]):
+            if mask[i] and lid[i] == k:
+                buf[c] = values[i]
+                c += 1
+        out[k] = _median(buf, c) if c else np.nan
 
 
 @kernel
@@ -141,20 +175,30 @@ def gn_terms(rt: np.ndarray, ok: np.ndarray, coef: np.ndarray, lt: np.ndarray, l
     for i in range(N):
         r[i] = ly[i] - val[i]
     med = np.empty(n_series)
+    buf = np.empty(N)
     if it == 0:  # each series' row bias, from where we start
-        _group_median(r, lid, valid, n_series, med)
+        _group_median(r, lid, valid, n_series, med, buf)
         for k in range(n_series):
             theta[2 + k] = 0.0 if math.isnan(med[k]) else med[k]
+    absr = np.empty(N)
     for i in range(N):
         r[i] = r[i] - theta[2 + lid[i]]
-    absr = np.abs(r)
-    if it < 2:
-        m = valid & keep[lid]
-        sel = absr[m] if m.any() else absr[valid]
-        s = 1.4826 * _median_sorted(np.sort(sel))
+        absr[i] = abs(r[i])
+    if it < 2:  # the median |r| of the series kept, else of all valid
+        c = 0
+        for i in range(N):
+            if valid[i] and keep[lid[i]]:
+                buf[c] = absr[i]
+                c += 1
+        if c == 0:
+            for i in range(N):
+                if valid[i]:
+                    buf[c] = absr[i]
+                    c += 1
+        s = 1.4826 * _median(buf, c)
         scale = s if s > noise_px else noise_px
     if it == 0:  # a wrong pair disagrees at every instant
-        _group_median(absr, lid, valid, n_series, med)
+        _group_median(absr, lid, valid, n_series, med, buf)
         for k in range(n_series):
             keep[k] = med[k] <= 4.0 * scale
     tukey = 4.685 * scale
@@ -194,7 +238,7 @@ def motion(rt: np.ndarray, ry: np.ndarray, rid: np.ndarray, min_speed: float) ->
         if gap > 0:
             gaps[m] = gap
             m += 1
-    return moving, (_median_sorted(np.sort(gaps[:m])) if m else np.nan)
+    return moving, (_median(gaps, m) if m else np.nan)
 
 
 @kernel
@@ -233,12 +277,18 @@ def consistent(rt: np.ndarray, ry: np.ndarray, rid: np.ndarray, noise_px: float,
     least), or cannot be checked. Only the worst of a neighbourhood goes (a wrong one
     throws its neighbours' checks too, by less), and a second pass looks again."""
     keep[:] = True
+    R = rt.shape[0]
+    idx = np.empty(R, np.int64)
+    t, y, g = np.empty(R), np.empty(R), np.empty(R, np.int64)
     for _ in range(2):
-        idx = np.flatnonzero(keep)
-        n = idx.shape[0]
+        n = 0
+        for i in range(R):
+            if keep[i]:
+                idx[n] = i
+                t[n], y[n], g[n] = rt[i], ry[i], rid[i]
+                n += 1
         if n < 9:
             break
-        t, y, g = rt[idx], ry[idx], rid[idx]
         r = np.zeros(n)
         same = np.zeros(n, np.bool_)
         n_same = 0
@@ -266,7 +316,7 @@ def consistent(rt: np.ndarray, ry: np.ndarray, rid: np.ndarray, noise_px: float,
             r[i] = abs(y[i] - fit)
             res[q] = r[i]
             q += 1
-        s = 1.4826 * _median_sorted(np.sort(res))
+        s = 1.4826 * _median(res, q)
         scale = s if s > noise_px else noise_px
         any_bad = False
         for i in range(2, n - 2):
