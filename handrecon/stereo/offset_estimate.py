@@ -3,8 +3,9 @@ motion itself (:class:`OffsetEstimator`): for takes without timestamps, and for 
 whose clocks disagree with what their images show. Used through
 :class:`handrecon.stereo.time_align.TimeSync`; the model is in the class's docstring.
 
-Times are seconds, rows rectified pixels. numpy; a refresh every second once it has an
-estimate.
+Times are seconds, rows rectified pixels. A refresh every second once it has an
+estimate; its inner loops are compiled (:mod:`handrecon.stereo.offset_kernels`, the same
+arithmetic as the numpy they replaced), the matrix products and solves are numpy's.
 """
 
 from __future__ import annotations

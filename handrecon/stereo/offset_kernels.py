@@ -1,11 +1,14 @@
 """Compiled inner loops of :class:`handrecon.stereo.offset_estimate.OffsetEstimator`'s
-refresh: the right rows read off their piecewise cubics, the grid's truncated costs, and
-one Gauss-Newton step's residuals, weights and Jacobian.
+refresh: the motion check, the consistency check of the right observations, their cubic
+pieces, the right rows read off those, the grid's truncated costs, and one Gauss-Newton
+step's residuals, weights and Jacobian.
 
-Each is the numpy code it replaced with the same floating-point operations in the same
-order (elementwise arithmetic, medians as sorted middles, sums in numpy's order), so the estimate is bit-identical to it; the matrix products and the solve
-stay numpy's (BLAS, whose summation order a loop cannot reproduce). What goes is numpy's
-per-call cost: a refresh made some 500 calls on arrays of a few hundred values.
+Each does the floating-point operations of the numpy code it replaced, in the same order
+(elementwise arithmetic, medians as middle values, sums in numpy's order), so the
+estimate is bit-identical to it; the matrix products and the solve stay numpy's (BLAS,
+whose summation order a loop cannot reproduce). What goes is numpy's per-call cost: a
+refresh made some 500 calls on arrays of a few hundred values. Plain loops throughout
+(no array expressions, no np.sort): they compile in a fraction of the time.
 
 Arrays: ``rt`` (R,) the right observations' times on the series-shifted axis (series k
 at +100 k s, increasing), ``ok`` (R,) bool and ``coef`` (7, R) their cubic pieces

@@ -26,8 +26,10 @@ the rows handed to ``observe`` include pairs whose rows disagreed (those are the
 ones the offset is read from; wrong pairs among them are the estimator's to reject).
 
 Plain Python (a handful of floats per call, where numpy's call overhead would dominate);
-the estimator, numpy, is :mod:`handrecon.stereo.offset_estimate`. Nothing here knows
-about images or cameras.
+per pair, every track is moved between the pair's two times in one compiled call
+(:func:`shifts`, :mod:`handrecon.stereo.track_shift`, bit-identical to :meth:`ViewTrack.at`).
+The estimator is :mod:`handrecon.stereo.offset_estimate`. Nothing here knows about images
+or cameras.
 """
 
 from __future__ import annotations
