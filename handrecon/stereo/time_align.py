@@ -26,8 +26,10 @@ the rows handed to ``observe`` include pairs whose rows disagreed (those are the
 ones the offset is read from; wrong pairs among them are the estimator's to reject).
 
 Plain Python (a handful of floats per call, where numpy's call overhead would dominate);
-the estimator, numpy, is :mod:`handrecon.stereo.offset_estimate`. Nothing here knows
-about images or cameras.
+per pair, every track is moved between the pair's two times in one compiled call
+(:func:`shifts`, :mod:`handrecon.stereo.track_shift`, bit-identical to :meth:`ViewTrack.at`).
+The estimator is :mod:`handrecon.stereo.offset_estimate`. Nothing here knows about images
+or cameras.
 """
 
 from __future__ import annotations
@@ -39,11 +41,16 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Sequence
 
+import numpy as np
+
 from handrecon.core.numeric import median
 from handrecon.stereo.offset_estimate import OffsetEstimator
+from handrecon.stereo.offset_kernels import warm_up as _warm_offset
+from handrecon.stereo.track_shift import shift_tracks
+from handrecon.stereo.track_shift import warm_up as _warm_shift
 
-__all__ = ["ALIGNED", "UNALIGNED", "Aligned", "ViewTrack", "align", "OffsetEstimator",
-           "PairTiming", "TimeSync"]
+__all__ = ["ALIGNED", "UNALIGNED", "Aligned", "ViewTrack", "align", "shifts", "warm_up",
+           "OffsetEstimator", "PairTiming", "TimeSync"]
 
 ALIGNED = "aligned"      # moved along its track to the target time
 UNALIGNED = "unaligned"  # no track that can say (new marker, gap): the observation as it was
@@ -112,6 +119,7 @@ class ViewTrack:
         self.window, self.min_samples = int(window), int(min_samples)
         self.max_ahead, self.max_gap = float(max_ahead), float(max_gap)
         self.noise_px, self.k_sigma = float(noise_px), float(k_sigma)
+        self._settings = (self.window, self.min_samples, self.max_ahead, self.noise_px, self.k_sigma)
         self._t: deque[float] = deque(maxlen=int(history))
         self._uv: deque[tuple[float, float]] = deque(maxlen=int(history))
         self.segment = 0  # +1 at every clear(): observations before it belong to another run
@@ -137,6 +145,21 @@ class ViewTrack:
     def period(self) -> float | None:
         """Median spacing of the observations, seconds (None with fewer than two)."""
         return self._period
+
+    def rows_after(self, t: float) -> tuple[list[float], list[float]] | None:
+        """The observations newer than ``t`` (s), oldest first: (times s, rows px), or None
+        when there are none (the offset estimator takes only what it has not seen)."""
+        ts, uv = self._t, self._uv
+        k = len(ts)
+        if not k or ts[-1] <= t:
+            return None
+        if k == 1 or ts[-2] <= t:  # the usual: this frame's one observation
+            return [ts[-1]], [uv[-1][1]]
+        while k and ts[k - 1] > t:
+            k -= 1
+        if k == len(ts):
+            return None
+        return list(itertools.islice(ts, k, None)), [p[1] for p in itertools.islice(uv, k, None)]
 
     def clear(self) -> None:
         self._t.clear()
@@ -292,6 +315,41 @@ def _missed(older, uvs: list[tuple[float, float]]) -> tuple[float, float]:
         av += ((vo - l0 * v0 - l1 * v1 - l2 * v2) / node) ** 2
     m = len(older)
     return math.sqrt(au / m), math.sqrt(av / m)
+
+
+def shifts(tracks: Sequence[ViewTrack], t_from: float, t_to: float
+           ) -> list[tuple[float, float, float] | None]:
+    """Per track, how it moves from time ``t_from`` to ``t_to`` (s): (du, dv px, the error
+    bound of v at ``t_to`` px), ``track.at(t_to)`` minus ``track.at(t_from)`` bit for
+    bit, or None where either is None. All tracks in one compiled call
+    (:mod:`handrecon.stereo.track_shift`); the tracks must share their settings."""
+    if not tracks:
+        return []
+    first = tracks[0]
+    settings, history = first._settings, first._t.maxlen
+    pad = [0.0] * (2 * history)
+    # One flat list, one array: numpy's per-call cost is most of this, and more so with
+    # the caches cold (the frame's decoding and detection ran just before).
+    flat: list[float] = []
+    for tr in tracks:
+        if tr._settings != settings:
+            raise ValueError("shifts: the tracks' settings differ")
+        n = len(tr._t)
+        flat += (n, tr._period or 0.0)
+        flat += tr._t
+        flat += pad[:history - n]
+        flat += itertools.chain.from_iterable(tr._uv)
+        flat += pad[:2 * (history - n)]
+    w, min_samples, max_ahead, noise_px, k_sigma = settings
+    out = shift_tracks(np.fromiter(flat, float, len(flat)), len(tracks), history, w, min_samples,
+                       max_ahead, noise_px ** 2, k_sigma, float(t_from), float(t_to), 2.0)
+    return [(du, dv, ev) if ok else None for ok, du, dv, ev in out.tolist()]
+
+
+def warm_up() -> None:
+    """Compile, or load from numba's cache, the kernels time alignment runs."""
+    _warm_shift()
+    _warm_offset()
 
 
 def align(track: ViewTrack | None, t: float, uv: tuple[float, float]) -> Aligned:

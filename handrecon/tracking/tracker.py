@@ -38,7 +38,8 @@ from handrecon.markers.search import MAX_CANDIDATES, Candidate, find_candidates
 from handrecon.markers.segment import channel_luts, hsv_boxes
 from handrecon.stereo.pairing import pair_candidates, pair_groups
 from handrecon.stereo.rectify import Rectifier
-from handrecon.stereo.time_align import PairTiming, ViewTrack
+from handrecon.stereo.time_align import PairTiming, ViewTrack, shifts
+from handrecon.stereo.time_align import warm_up as sync_warm_up
 from handrecon.tracking.label import Scene, best_pair, dist, distance_to_camera, hand_excess, size_error
 from handrecon.tracking.look_recovery import find_by_look, find_near_prediction, find_on_row, looks_like
 from handrecon.tracking.projection import RawProjector, warm_up as _warm_projection
@@ -147,14 +148,9 @@ class StereoTracker:
             return self._unknown_offset_slack()
         if timing is None or abs(timing.target - timing.t_right) < 1e-6:
             return {}
-        out: dict[str, tuple[float, float, float] | None] = {}
-        for n, tr in self.right_tracks.items():
-            a0, a1 = tr.at(timing.t_right), tr.at(timing.target)
-            if a0 is None or a1 is None:
-                out[n] = None
-                continue
-            out[n] = (a1.uv[0] - a0.uv[0], a1.uv[1] - a0.uv[1], min(a1.err_uv[1], _MAX_ALIGN_ERR_PX))
-        return out
+        moved = shifts(list(self.right_tracks.values()), timing.t_right, timing.target)
+        return {n: None if s is None else (s[0], s[1], min(s[2], _MAX_ALIGN_ERR_PX))
+                for n, s in zip(self.right_tracks, moved)}
 
     def _unknown_offset_slack(self) -> dict[str, tuple[float, float, float]]:
         """While the cameras' offset is not known yet (no capture times, the motion not yet
@@ -205,16 +201,18 @@ class StereoTracker:
                 todo.append((n, bl, br, False))
         if not todo:
             return
-        # One mapping per view for all markers (numpy's per-call cost exceeds five points').
-        ur = self.rect.right(np.array([br.uv for _, _, br, _ in todo])).tolist()
+        # One mapping per view for all markers, as plain lists (the centres were mapped
+        # earlier in the pair: Rectifier remembers them).
+        ur = self.rect.right_points([(float(br.uv[0]), float(br.uv[1])) for _, _, br, _ in todo])
         rows = [k for k, (_, bl, br, _) in enumerate(todo) if bl is not None and bl.limb and br.limb
                 and bl.found_by == br.found_by == "window"]
-        yl = self.rect.left(np.array([todo[k][1].uv for k in rows]))[:, 1].tolist() if rows else []
+        yl = [p[1] for p in self.rect.left_points([(float(todo[k][1].uv[0]), float(todo[k][1].uv[1]))
+                                                    for k in rows])]
         for k, (n, _, _, jumped) in enumerate(todo):
             tr = self.right_tracks[n]
             if jumped:
                 tr.clear()  # found elsewhere than its window: another run of its track
-            tr.push(t_right, (ur[k][0], ur[k][1]))
+            tr.push(t_right, ur[k])
         # Rows for the offset from limb-measured window blobs only: a centre found by its
         # look (its highlight elsewhere on the ball) or a mask's centroid carries a bias of
         # its own, which the motion would turn into a false offset.
@@ -808,3 +806,4 @@ def warm_up() -> None:
         weighted_moments(b, sat, lut)
     forward_neighbour_filter(blob, 3)
     _warm_projection()
+    sync_warm_up()  # the time alignment's kernels (handrecon.stereo.time_align)
