@@ -18,6 +18,7 @@ import numpy as np
 
 _CRIT = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 1e-10)
 _MEMO_POINTS = 2048  # per view; forgotten all at once beyond (a few seconds of blob centres)
+_MEMO_BATCH = 32  # points: larger batches are mapped without the memo
 
 
 @dataclass
@@ -54,6 +55,8 @@ class Rectifier:
         uv = np.asarray(uv, np.float64).reshape(-1, 2)
         if len(uv) == 0:
             return np.zeros((0, 2))
+        if len(uv) > _MEMO_BATCH:  # a search grid, a preview: nothing there to look up again
+            return cv2.undistortPoints(uv.reshape(-1, 1, 2), K, D, R=R, P=P, criteria=_CRIT).reshape(-1, 2)
         return np.array(self._rect_points([(x, y) for x, y in uv.tolist()], K, D, R, P, memo, uv))
 
     @staticmethod
