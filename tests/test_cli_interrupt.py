@@ -131,7 +131,7 @@ def test_run_interrupted_while_the_kernels_compile(long_take, tmp_path):
     tree = Tree(out)
     child = Spawned(_run_args(take, long, out, "--no-render"),
                     env={"NUMBA_CACHE_DIR": str(tmp_path / "numba")})
-    child.wait_for(r"compiling the tracking kernels")
+    child.wait_for(r"compiling the tracking and IK kernels")
     child.sigint()
     rc, _, err = child.finish()
     assert interrupted(rc, err) == "handrecon: interrupted"

@@ -253,8 +253,10 @@ def run_loop(left: str, right: str, calib: Path, colors: Path, hand: Path | None
                 and (no_render or not x_display_reachable())):
             print("warning: nothing will be shown or written (no display, and no --points, "
                   "--video, --png-dir or stream): only the summary at the end", file=sys.stderr)
-        if not compiled_before("window_gate", "limb", "blob_moments"):
-            print("compiling the tracking kernels (the first run of this version only, ~10 s)", file=sys.stderr)
+        if not compiled_before("window_gate", "limb", "blob_moments", "projection", "track_shift",
+                               "offset_kernels", "finger_ik", "palm_residuals"):
+            print("compiling the tracking and IK kernels (the first run of this version only, ~30 s)",
+                  file=sys.stderr)
         if not stereo.is_live and offset_ms is None:
             _read_offset_ahead(left, right, calibration, colour_model, hand_model, sync)
         pipeline = Pipeline(calibration, colour_model, hand_model, ik_method=hand_model.method,
