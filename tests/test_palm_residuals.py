@@ -25,7 +25,7 @@ def test_residuals_and_their_jacobian():
     rng = np.random.default_rng(3)
     model = default_hand_model()
     u = np.array([model.phalanx_mm[f] for f in FINGERS])
-    mcp = McpBound(model.coupling, PARAM["mcp_tolerance_rad"])
+    mcp = McpBound(model.coupling)
     bases0 = rng.normal(0, 30, (5, 3))
     marks0 = rng.normal(0, 40, (2, 3))
     R = rotation_from_vector(rng.normal(0, 0.2, 3))

@@ -186,7 +186,7 @@ def _scan(D: float, q: float):
 
 
 @kernel
-def _closest_by_scan(tA, tB, theta_t, D, q, clamped, flag, ntr):
+def _closest_by_scan(tA, tB, theta_t, D, q, clamped, flag):
     if D <= 1.0:
         samples = _scan(D, q)
     else:
@@ -212,11 +212,12 @@ def _closest_by_scan(tA, tB, theta_t, D, q, clamped, flag, ntr):
     th, al, be = samples[best, 0], samples[best, 2], samples[best, 3]
     r = rb
     return (theta_t + th, be, al, tA, tB, samples.shape[0], clamped, False,
-            r if math.isfinite(r) else math.nan, flag, ntr)
+            r if math.isfinite(r) else math.nan, flag, 0)
 
 
 @kernel
-def _solve_root(tA, tB, theta_t, D, q, dift, max_iter, clamped, trace, ntr):
+def _solve_root(tA, tB, theta_t, D, q, dift, max_iter, clamped, trace):
+    ntr = 0  # trace rows written
     if D > 1.0:
         # The smallest th from which P1 still reaches T.
         c = (D * D - 3.0) / (2.0 * D)
@@ -242,7 +243,7 @@ def _solve_root(tA, tB, theta_t, D, q, dift, max_iter, clamped, trace, ntr):
                 found = True
                 break
         if not found:
-            return _closest_by_scan(tA, tB, theta_t, D, q, clamped, _NO_ROOT, ntr)
+            return _closest_by_scan(tA, tB, theta_t, D, q, clamped, _NO_ROOT)
     # Illinois regula falsi on g = alpha - q beta over [lo, hi]; g(lo), g(hi) of opposite sign.
     have = False
     br = bth = bal = bbe = 0.0
@@ -325,7 +326,7 @@ def _solve_thesis(tA, tB, theta_t, D, c0, c1, c2, q, dift, max_iter, clamped, d_
         theta1 = theta1 * 1.5 if grow else theta1 * 0.5
     if not have or not math.isfinite(br):
         q = c0 + c1 * D / 3.0 + c2 * (D / 3.0) ** 2
-        fb = _solve_root(tA, tB, theta_t, D, q, dift, max_iter, clamped, np.empty((0, 4)), np.int64(0))
+        fb = _solve_root(tA, tB, theta_t, D, q, dift, max_iter, clamped, np.empty((0, 4)))
         return (fb[0], fb[1], fb[2], fb[3], fb[4], fb[5] + n, fb[6], False, fb[8], _THESIS_FAILED, ntr)
     conv = br <= dift
     return (theta_t + bth, bbe, bal, tA, tB, n, clamped, conv, br, _OK if conv else _NOT_MET, ntr)
@@ -350,11 +351,11 @@ def _solve_plane(a0: float, b0: float, c0: float, c1: float, c2: float, dift: fl
         # in the limit, so the residual is reported as 0.
         return (theta_t + 0.0, 0.0, 0.0, tA * 3.0 / D, tB * 3.0 / D, 0, clamped, True, 0.0, _OK, 0)
     if q <= 0.0:
-        return _closest_by_scan(tA, tB, theta_t, D, q, clamped, _Q_NEGATIVE, np.int64(0))
+        return _closest_by_scan(tA, tB, theta_t, D, q, clamped, _Q_NEGATIVE)
     if method == 1:
         return _solve_thesis(tA, tB, theta_t, D, c0, c1, c2, q, dift, max_iterations,
                              clamped, d_from_p1, trace)
-    return _solve_root(tA, tB, theta_t, D, q, dift, max_iterations, clamped, trace, np.int64(0))
+    return _solve_root(tA, tB, theta_t, D, q, dift, max_iterations, clamped, trace)
 
 
 @kernel

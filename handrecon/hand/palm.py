@@ -128,7 +128,7 @@ class PalmEstimator:
         self.config = config or PalmConfig()
         #: 3 u_f, the straight finger's reach from base to tip, mm.
         self.reach: dict[str, float] = {f: 3.0 * model.phalanx_mm[f] for f in FINGERS}
-        self._mcp = McpBound(model.coupling, self.config.mcp_tolerance_rad)
+        self._mcp = McpBound(model.coupling)
         self._params = np.array([float(getattr(self.config, k)) for k in PARAMS])
         self._u = np.array([model.phalanx_mm[f] for f in FINGERS], float)
         self.reset()

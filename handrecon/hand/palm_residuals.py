@@ -24,7 +24,8 @@ PARAMS = ("tip_sigma_mm", "marker_sigma_mm", "bound_margin_mm", "huber_sigmas", 
 
 
 class McpBound:
-    """How far a finger's tip lies beyond the poses that bend its first joint back by tol.
+    """The table a finger's first-joint bound is measured with (:func:`_mcp_beyond`): how
+    far a tip lies beyond the poses that bend its first joint back by the tolerance.
 
     The coupled pose's shape depends only on its reach D = |tip - base| / u (thesis
     units), so its first joint's angle is theta1 = atan2(a, b) - psi(D), with psi(D) the
@@ -35,16 +36,9 @@ class McpBound:
     distance, which is what is penalised.
     """
 
-    def __init__(self, coupling, tol: float) -> None:
+    def __init__(self, coupling) -> None:
         D, psi = _psi_table(tuple(float(c) for c in coupling))
         self.D, self.psi = np.array(D), np.array(psi)
-        self.tol = tol
-
-    def beyond(self, a: float, b: float) -> tuple[float, float, float] | None:
-        """(distance, unit direction (a, b) of growing violation) of a tip at (a, b) thesis
-        units bending its first joint back by more than tol; None when it does not."""
-        hit, dist, ea, eb = _mcp_beyond(self.D, self.psi, self.tol, a, b)
-        return (dist, ea, eb) if hit else None
 
 
 @functools.lru_cache(maxsize=8)
@@ -226,7 +220,7 @@ def palm_residuals(tips, marks, R, c, bases0, marks0, u, Ds, ps, params, far: fl
 def warm_up() -> None:
     """Compile, or load from numba's cache, :func:`palm_residuals` with the array types the
     estimator passes (a live run should not compile at the first frame after the start pose)."""
-    mcp = McpBound((0.23, 1.73, 1.5), 0.1)
+    mcp = McpBound((0.23, 1.73, 1.5))
     tips = np.array([[0.0, 0.0, 400.0]] * 5)
     palm_residuals(tips, np.empty((0, 3)), np.eye(3), np.zeros(3), np.zeros((5, 3)), np.empty((0, 3)),
                    np.full(5, 25.0), mcp.D, mcp.psi, np.ones(len(PARAMS)), 15.0, 6.0,
