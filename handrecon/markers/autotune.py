@@ -44,8 +44,8 @@ import cv2
 import numpy as np
 
 from handrecon.core.errors import HandreconError
-from handrecon.markers.autotune_ball import HUE_APART, Ball, ball_template, find_ball
-from handrecon.markers.autotune_blobs import Blob, find_blobs, hue_dist, marker_pixels
+from handrecon.markers.autotune_ball import HUE_APART, Ball, ball_template, find_ball, same_place
+from handrecon.markers.autotune_blobs import Blob, hue_dist, marker_pixels
 from handrecon.markers.autotune_layout import (LAYOUT_GATE, START_POSE, fit_layout, is_right_hand_start_pose,
                                                name_by_geometry, thumb_placement)
 from handrecon.markers.autotune_sets import (MAX_BLOBS, candidate_blobs, choose_set, choose_sets, frame_blobs,
@@ -280,9 +280,7 @@ def _still(blobs: list[Blob], others: list[list[Blob]]) -> list[Blob]:
         return blobs
     keep = []
     for b in blobs:
-        tol = max(3.0, 0.5 * b.radius)
-        seen = sum(any(np.linalg.norm(b.uv - o.uv) <= tol and hue_dist(b.hue, o.hue) < HUE_APART for o in fr)
-                   for fr in others)
+        seen = sum(any(same_place(b, o) for o in fr) for fr in others)
         if 2 * seen >= len(others):
             keep.append(b)
     return keep
@@ -307,7 +305,7 @@ def auto_markers_multi(frames: list[np.ndarray], max_blobs: int = MAX_BLOBS) -> 
     gives a set, or when at least half the frames doubt theirs.
     """
     found = [frame_blobs(f) for f in frames]
-    cands = [candidate_blobs(f, max_blobs, bl) for f, bl in zip(frames, found)]
+    cands = [candidate_blobs(bl, max_blobs) for bl in found]
     sets: list[tuple[int, list[Blob], float]] = []
     doubts: list[str] = []
     laid: dict[int, list[str]] = {}  # frame -> markers placed by the layout rescue
@@ -417,8 +415,8 @@ def add_palm_markers(bgr: np.ndarray, model: ColorModel, by_name: dict[str, Blob
     L = float(np.linalg.norm(fit["index"] - fit["little"]))
     r = float(np.median([b.radius for b in by_name.values()]))
     taken = dict(by_name)
-    template = ball_template(hsv[:, :, 2], list(by_name.values()), r)
-    blobs = [b for b in find_blobs(bgr) if b.sat >= 130]
+    template = ball_template(hsv[:, :, 2], [b.uv for b in by_name.values()], r)
+    blobs = frame_blobs(bgr)
     notes = []
     for name in layout:
         p = fit[name]

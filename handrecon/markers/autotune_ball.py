@@ -17,8 +17,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from handrecon.markers.autotune_blobs import (Blob, hue_dist, hue_dist_arr, marker_pixels, mean_hue,
-                                              run_profile)
+from handrecon.markers.autotune_blobs import (STRIP_ACROSS, STRIP_ALONG, Blob, hue_dist, hue_dist_arr,
+                                              marker_pixels, mean_hue, run_profile)
 from handrecon.markers.autotune_layout import FINGER_MIN
 from handrecon.markers.segment import ring_fraction
 
@@ -48,11 +48,10 @@ class Ball:
     score: float
 
 
-def _disc(r: float, r0: float = 0.0) -> np.ndarray:
+def _disc(r: float) -> np.ndarray:
     k = int(math.ceil(r))
     yy, xx = np.mgrid[-k:k + 1, -k:k + 1]
-    d = np.hypot(xx, yy)
-    return ((d <= r) & (d >= r0)).astype(np.float32)
+    return (np.hypot(xx, yy) <= r).astype(np.float32)
 
 
 def _patch(img: np.ndarray, uv: np.ndarray, k: int) -> np.ndarray:
@@ -66,25 +65,25 @@ def _patch(img: np.ndarray, uv: np.ndarray, k: int) -> np.ndarray:
     return cv2.warpAffine(crop, M, (2 * k + 1, 2 * k + 1), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
 
-def ball_template(vv: np.ndarray, balls: list[Blob], r: float) -> tuple[np.ndarray, np.ndarray] | None:
-    """(template, mask): the mean of the balls' V patches ((H, W) V image ``vv``; each
-    patch normalised to zero mean and unit spread on the disc of 0.9 r around its
-    centre), and that disc; None when the balls are flat (V std / mean under half
+def ball_template(vv: np.ndarray, centres: list[np.ndarray], r: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """(template, mask): the mean of the V patches of the balls at ``centres`` ((2,) px
+    each) in the (H, W) V image ``vv``, each patch normalised to zero mean and unit spread
+    on the disc of 0.9 r around its centre, and that disc; None when the balls are flat (V std / mean under half
     SHADED_CV: no shading to match)."""
     k = int(math.ceil(r))
     yy, xx = np.mgrid[-k:k + 1, -k:k + 1]
     mask = (np.hypot(xx, yy) <= 0.9 * r).astype(np.float32)
-    if k < 2 or not balls:
+    if k < 2 or not centres:
         return None
     acc, cvs = np.zeros_like(mask), []
-    for b in balls:
-        p = _patch(vv, b.uv, k)
+    for uv in centres:
+        p = _patch(vv, uv, k)
         px = p[mask > 0]
         cvs.append(float(px.std() / max(px.mean(), 1.0)))
         acc += (p - px.mean()) / max(float(px.std()), 1e-3) * mask
     if np.median(cvs) < 0.5 * SHADED_CV:
         return None
-    return acc / len(balls), mask
+    return acc / len(centres), mask
 
 
 def ball_likeness(vv: np.ndarray, uv: np.ndarray, template: tuple[np.ndarray, np.ndarray]) -> float:
@@ -107,8 +106,8 @@ def _strip_support(skin: np.ndarray, r: float, run: np.ndarray, spread: float) -
     sp = np.pad(skin, pad)
     base = math.atan2(run[1], run[0])
     best = np.zeros_like(skin)
-    t = np.linspace(1.3, 3.0, 7) * r
-    wd = np.linspace(-0.4, 0.4, 3) * r
+    t = STRIP_ALONG * r
+    wd = STRIP_ACROSS * r
     for da in np.radians(np.arange(-spread, spread + 0.1, 7.5)):
         c, s = math.cos(base + da), math.sin(base + da)
         acc = np.zeros_like(skin)
@@ -161,7 +160,8 @@ def find_ball(hsv: np.ndarray, skin: np.ndarray, p: np.ndarray, r: float, search
     hh, ss, vv = win[:, :, 0], win[:, :, 1], win[:, :, 2]
     yy, xx = np.mgrid[y0:y1, x0:x1]
     dist = np.hypot(xx - p[0], yy - p[1])
-    colour = (ss >= BALL_SAT) & (vv >= 45)
+    saturated = (ss >= BALL_SAT) & (vv >= 45)
+    colour = saturated.copy()
     for oh in other_hues:
         colour &= hue_dist_arr(hh, oh) >= HUE_APART
     disc = _disc(0.8 * r)
@@ -170,9 +170,11 @@ def find_ball(hsv: np.ndarray, skin: np.ndarray, p: np.ndarray, r: float, search
     sk = skin[y0:y1, x0:x1].astype(np.float32)
     on_skin = cv2.filter2D(sk, -1, disc, borderType=cv2.BORDER_CONSTANT)
     valid = (fill >= 0.8) & (on_skin <= 0.3) & (dist <= search)
-    finger = _strip_support(sk, r, *run) if run is not None else np.ones_like(fill)
     if run is not None:
+        finger = _strip_support(sk, r, *run)
         valid &= finger >= FINGER_MIN
+    else:
+        finger = np.ones_like(fill)
     ncc = np.zeros_like(fill)
     if template is not None:
         T, mask = template
@@ -206,7 +208,7 @@ def find_ball(hsv: np.ndarray, skin: np.ndarray, p: np.ndarray, r: float, search
     main = px[hue_dist_arr(px[:, 0], mode) <= 12]
     hue = mean_hue(main[:, 0])
     ring = (np.hypot(xx - cx, yy - cy) >= 1.3 * r) & (np.hypot(xx - cx, yy - cy) <= 1.8 * r)
-    same = (ss >= BALL_SAT) & (vv >= 45) & (hue_dist_arr(hh, hue) <= 9)
+    same = saturated & (hue_dist_arr(hh, hue) <= 9)
     free = 1.0 - float(same[ring].mean()) if ring.any() else 1.0
     bl = Blob(np.array([cx, cy]), math.pi * r * r, hue, float(main[:, 1].mean()),
               (int(cx - r), int(cy - r), int(2 * r + 1), int(2 * r + 1)))

@@ -15,6 +15,9 @@ from handrecon.markers.colors import HUE_RANGE, N_BINS, hue_bin
 from handrecon.markers.segment import forward_neighbour_filter, ring_fraction, skin_mask
 
 N_RUNS = 48  # directions of a blob's run profile (7.5 deg apart)
+# The strip a finger is looked for in, in ball radii: from 1.3 r to 3 r out, 0.8 r wide.
+STRIP_ALONG = np.linspace(1.3, 3.0, 7)
+STRIP_ACROSS = np.linspace(-0.4, 0.4, 3)
 
 
 @dataclass
@@ -62,8 +65,8 @@ def run_profile(skin: np.ndarray, uv: np.ndarray, r: float) -> np.ndarray:
     H, W = skin.shape
     ang = np.arange(N_RUNS) * (2 * math.pi / N_RUNS)
     c, s = np.cos(ang)[:, None, None], np.sin(ang)[:, None, None]
-    t = (np.linspace(1.3, 3.0, 7) * r)[None, :, None]
-    w = (np.linspace(-0.4, 0.4, 3) * r)[None, None, :]
+    t = (STRIP_ALONG * r)[None, :, None]
+    w = (STRIP_ACROSS * r)[None, None, :]
     xi = np.round(uv[0] + t * c - w * s).astype(int)
     yi = np.round(uv[1] + t * s + w * c).astype(int)
     ok = (xi >= 0) & (xi < W) & (yi >= 0) & (yi < H)

@@ -119,12 +119,11 @@ def frame_blobs(bgr: np.ndarray) -> list[Blob]:
     return [b for b in find_blobs(bgr) if b.sat >= 130]
 
 
-def candidate_blobs(bgr: np.ndarray, max_blobs: int = MAX_BLOBS, blobs: list[Blob] | None = None) -> list[Blob]:
-    """The saturated round blobs worth trying as markers (``blobs``: the frame's
-    :func:`frame_blobs`, found when not given): those a finger could be attached to
+def candidate_blobs(blobs: list[Blob], max_blobs: int = MAX_BLOBS) -> list[Blob]:
+    """The saturated round blobs worth trying as markers (``blobs``: a frame's
+    :func:`frame_blobs`): those a finger could be attached to
     (:func:`may_be_marker`: no set holding another could pass), best first (skin capped:
     see :func:`set_cost`; larger blobs first among equals, background specks last)."""
-    blobs = frame_blobs(bgr) if blobs is None else blobs
     return rank_blobs([b for b in blobs if may_be_marker(b)], max_blobs)
 
 
@@ -168,7 +167,7 @@ def _look_for(hsv: np.ndarray, skin: np.ndarray, name: str, known: dict[str, Blo
     right, up = layout_axes(fit)
     r = _radius(known.values())
     search = search_radius(fit, name, r, wide=True)
-    template = ball_template(hsv[:, :, 2], list(known.values()), r)
+    template = ball_template(hsv[:, :, 2], [b.uv for b in known.values()], r)
     ball = find_ball(hsv, skin, fit[name], r, search, [b.hue for b in known.values()], template,
                      finger_run(name, right, up))
     return ball, fit[name], search
@@ -216,13 +215,13 @@ def rescue(hsv: np.ndarray, skin: np.ndarray, blobs: list[Blob], k: int,
     the most marker-like k-sets; (None, why the best-fitting naming failed) if none
     completes.
 
-    Only blobs a finger could be attached to are tried (:func:`may_be_marker`), and only the
+    ``blobs`` are candidates already (:func:`candidate_blobs`: a finger could be attached
+    to each), and only the
     ``MAX_RESCUE_SETS`` k-sets with the most skin around them are fitted (each takes 60
     to 120 namings), so that cluttered frames stay fast."""
-    pool = [b for b in blobs if may_be_marker(b)]
     sets = []
-    for combo in _cliques(_compatible(pool), k) if len(pool) >= k else []:
-        bl = [pool[i] for i in combo]
+    for combo in _cliques(_compatible(blobs), k) if len(blobs) >= k else []:
+        bl = [blobs[i] for i in combo]
         if _sizes_agree(bl):
             sets.append((_skin_cost(bl), bl))
     sets.sort(key=lambda t: t[0])
@@ -292,7 +291,7 @@ def _verify_pass(hsv: np.ndarray, skin: np.ndarray, out: dict[str, Blob],
         r = _radius(others.values())
         d = float(np.linalg.norm(b.uv - fit[n]))
         doubtful = context_fraction(hsv, b) > CONTEXT_DOUBT
-        template = ball_template(hsv[:, :, 2], list(others.values()), r)
+        template = ball_template(hsv[:, :, 2], [b.uv for b in others.values()], r)
         like = (ball_likeness(hsv[:, :, 2], b.uv, template) >= BALL_NCC if template is not None
                 else blob_shading(hsv, b) >= 0.6 * SHADED_CV)
         if like and not doubtful and d <= search_radius(fit, n, r):

@@ -23,15 +23,6 @@ from handrecon.markers.colors import MarkerColor
 from handrecon.markers.segment import hsv_boxes
 
 
-class _At:
-    """A held marker's centre, as :func:`ball_template` reads it."""
-
-    __slots__ = ("uv",)
-
-    def __init__(self, uv: np.ndarray) -> None:
-        self.uv = uv
-
-
 def _disc_hue(hsv: np.ndarray, uv: np.ndarray, r: float) -> float | None:
     """Mean hue (OpenCV units) of the saturated pixels within 0.6 r of ``uv``."""
     H, W = hsv.shape[:2]
@@ -71,7 +62,7 @@ def ball_by_shading(bgr: np.ndarray, guess: np.ndarray, radius: float, search: f
     if len(held) < 2 or radius < 2.0:
         return None
     hsv = cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)
-    template = ball_template(hsv[:, :, 2], [_At(uv) for uv, _ in held], radius)
+    template = ball_template(hsv[:, :, 2], [uv for uv, _ in held], radius)
     if template is None:
         return None  # flat balls: no shading to tell them from a flat object
     hues = [h for uv, r in held if (h := _disc_hue(hsv, uv, r)) is not None]
