@@ -23,3 +23,12 @@ def median_point(points: Sequence) -> np.ndarray:
     without numpy's per-call cost."""
     rows = [np.asarray(p, float).tolist() for p in points]
     return np.array([median(r[k] for r in rows) for k in range(len(rows[0]))])
+
+
+def floats3(v) -> tuple[float, float, float]:
+    """(x, y, z) as Python floats from any 3-vector (array, list, tuple); raises TypeError or
+    ValueError when ``v`` is not one, exactly as unpacking ``float(c) for c in v`` would."""
+    if type(v) is np.ndarray and v.ndim == 1 and v.dtype.kind in "fi":
+        v = v.tolist()  # Python floats: much cheaper to unpack than numpy scalars
+    x, y, z = v
+    return float(x), float(y), float(z)

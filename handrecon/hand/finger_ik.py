@@ -58,6 +58,7 @@ from typing import NamedTuple
 import numpy as np
 
 from handrecon.core.jit import kernel
+from handrecon.core.numeric import floats3
 # The solution space lives in its own module; its three public names are this module's too.
 from handrecon.hand.solution_space import (clamp_to_solution_space, in_solution_space,  # noqa: F401
                                            solution_space_boundary)
@@ -403,15 +404,6 @@ def _finger_pose(p: tuple, c0: float, c1: float, c2: float, max_iter: int) -> Fi
 
 def _flagged(reason: str) -> FingerPose:
     return FingerPose(_NAN, _NAN, _NAN, None, 0, False, False, _NAN, reason)
-
-
-def floats3(v) -> tuple[float, float, float]:
-    """(x, y, z) as Python floats from any 3-vector (array, list, tuple); raises TypeError or
-    ValueError when ``v`` is not one, exactly as unpacking ``float(c) for c in v`` would."""
-    if type(v) is np.ndarray and v.ndim == 1 and v.dtype.kind in "fi":
-        v = v.tolist()  # Python floats: much cheaper to unpack than numpy scalars
-    x, y, z = v
-    return float(x), float(y), float(z)
 
 
 def _flagged_floats(base) -> list[float]:

@@ -28,6 +28,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from handrecon.core.numeric import floats3
 from handrecon.hand.finger_ik import clamp_to_solution_space
 from handrecon.hand.model import HandModel
 
@@ -75,7 +76,7 @@ class HandReach:
             return float(np.linalg.norm(np.asarray(X, float) - self.fixed[finger]))
         u = self.model.phalanx_mm[finger]
         bx, by, bz = self._b[finger]
-        px, py, pz = X.tolist() if isinstance(X, np.ndarray) else X
+        px, py, pz = floats3(X)
         dx, dy, dz = px - bx, py - by, pz - bz
         (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = self._ax
         x, y, z = a0 * dx + a1 * dy + a2 * dz, b0 * dx + b1 * dy + b2 * dz, c0 * dx + c1 * dy + c2 * dz

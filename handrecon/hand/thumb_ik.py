@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from handrecon.core.jit import kernel
-from handrecon.hand.finger_ik import floats3
+from handrecon.core.numeric import floats3
 
 
 @dataclass

@@ -46,7 +46,7 @@ import numpy as np
 from handrecon.core.numeric import median
 from handrecon.stereo.offset_estimate import OffsetEstimator
 from handrecon.stereo.offset_kernels import warm_up as _warm_offset
-from handrecon.stereo.track_shift import shift_tracks
+from handrecon.stereo.track_shift import SAME_T, shift_tracks
 from handrecon.stereo.track_shift import warm_up as _warm_shift
 
 __all__ = ["ALIGNED", "UNALIGNED", "Aligned", "ViewTrack", "align", "shifts", "warm_up",
@@ -55,7 +55,6 @@ __all__ = ["ALIGNED", "UNALIGNED", "Aligned", "ViewTrack", "align", "shifts", "w
 ALIGNED = "aligned"      # moved along its track to the target time
 UNALIGNED = "unaligned"  # no track that can say (new marker, gap): the observation as it was
 
-_SAME_T = 1e-9  # seconds: two pushes this close are one frame
 
 
 @dataclass
@@ -157,8 +156,6 @@ class ViewTrack:
             return [ts[-1]], [uv[-1][1]]
         while k and ts[k - 1] > t:
             k -= 1
-        if k == len(ts):
-            return None
         return list(itertools.islice(ts, k, None)), [p[1] for p in itertools.islice(uv, k, None)]
 
     def clear(self) -> None:
@@ -179,9 +176,9 @@ class ViewTrack:
             raise ValueError(f"non-finite observation t={t}, uv=({u}, {v})")
         if self._t:
             last = self._t[-1]
-            if t < last - _SAME_T:
+            if t < last - SAME_T:
                 raise ValueError(f"observation at {t:.6f} s is older than the newest ({last:.6f} s)")
-            if t - last <= _SAME_T:
+            if t - last <= SAME_T:
                 self._uv[-1] = (u, v)
                 return
             period = self._period
@@ -209,7 +206,7 @@ class ViewTrack:
             return None
         k = min(n, self.window)
         ts = tuple(itertools.islice(reversed(self._t), k))   # newest first
-        if t < ts[-1] - _SAME_T:
+        if t < ts[-1] - SAME_T:
             return None
         uvs = list(itertools.islice(reversed(self._uv), k))
         gains, norms, diffs, older, node = _weights(ts, float(t), period)

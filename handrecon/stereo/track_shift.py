@@ -18,7 +18,7 @@ import numpy as np
 
 from handrecon.core.jit import kernel
 
-_SAME_T = 1e-9  # seconds: as time_align's
+SAME_T = 1e-9  # seconds: two observations this close are one frame
 
 
 @kernel
@@ -146,7 +146,7 @@ def shift_tracks(flat: np.ndarray, m: int, history: int, window: int, min_sample
             uv[i, 1] = flat[base + 3 + history + 2 * o]
         tn, t_old = ts[0], ts[k - 1]
         if (t_from - tn > max_ahead * period or t_to - tn > max_ahead * period
-                or t_from < t_old - _SAME_T or t_to < t_old - _SAME_T):
+                or t_from < t_old - SAME_T or t_to < t_old - SAME_T):
             continue
         _at(ts[:k], uv[:k], k, period, t_from, var, k_sigma, two, g[:, :k], a0)
         _at(ts[:k], uv[:k], k, period, t_to, var, k_sigma, two, g[:, :k], a1)

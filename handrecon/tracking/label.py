@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from handrecon.core.numeric import median
+from handrecon.core.numeric import floats3, median
 from handrecon.hand.reach import HandReach
 from handrecon.markers.detect import Blob
 from handrecon.stereo.pairing import Pair
@@ -44,7 +44,7 @@ class Scene:
 
 def distance_to_camera(X, view: int, scene: Scene) -> float:
     """mm from the view's camera centre to ``X`` (3,) mm (an array, or three floats)."""
-    x, y, z = X.tolist() if isinstance(X, np.ndarray) else X
+    x, y, z = floats3(X)
     if view:
         c = scene.right_centre
         x, y, z = x - c[0], y - c[1], z - c[2]
@@ -95,7 +95,7 @@ def hand_excess(name: str, X, scene: Scene, cfg: TrackerConfig, first: bool = Fa
         # Nothing to judge a marker seen for the first time by: not taken alone.
         return None if first else 0.0
     med = [median(p[k] for p in pts) for k in range(3)]
-    x, y, z = X.tolist() if isinstance(X, np.ndarray) else X
+    x, y, z = floats3(X)
     d = math.sqrt((x - med[0]) ** 2 + (y - med[1]) ** 2 + (z - med[2]) ** 2)
     if d > cfg.hand_span_mm:
         return None
@@ -106,11 +106,12 @@ def hand_excess(name: str, X, scene: Scene, cfg: TrackerConfig, first: bool = Fa
 
 
 def judge(track: MarkerTrack, pair: Pair, blobs: tuple[Blob, Blob], scene: Scene,
-          cfg: TrackerConfig, row_sigma: float = 1.0, pred: tuple[float, float, float] | None = None
-          ) -> float | None:
+          cfg: TrackerConfig, row_sigma: float = 1.0, pred: tuple[float, float, float] | None = None,
+          others: list[list[float]] | None = None) -> float | None:
     """The cost of taking ``pair`` (its blobs in the left and right view) for ``track``'s
     marker, or None when a gate refuses it. ``pred``: the track's predicted position as
-    three floats, where the caller judges many pairs of one track (else made here)."""
+    three floats, ``others``: the other markers' points of ``scene`` as three floats each,
+    where the caller judges many pairs of one track (else made here)."""
     # Plain floats throughout: numpy's per-call cost on a 3-vector is ~10x the arithmetic.
     X = pair.xyz.tolist()
     inside = hand_excess(track.name, X, scene, cfg, first=not track.seen)
@@ -140,11 +141,17 @@ def judge(track: MarkerTrack, pair: Pair, blobs: tuple[Blob, Blob], scene: Scene
             return None
         cost += (lr / cfg.size_tol) ** 2
     cost += (pair.row_error / row_sigma) ** 2
-    name = track.name
-    for m, p in scene.others.items():
-        if m != name and _dist(X, p.tolist()) < 8.0:
+    if others is None:
+        others = _other_points(track, scene)
+    for p in others:
+        if _dist(X, p) < 8.0:
             return None  # one place holds one ball
     return cost
+
+
+def _other_points(track: MarkerTrack, scene: Scene) -> list[list[float]]:
+    """The scene's other markers' points, as three floats each."""
+    return [p.tolist() for m, p in scene.others.items() if m != track.name]
 
 
 def dist(a: np.ndarray, b: np.ndarray) -> float:
@@ -166,8 +173,9 @@ def best_pair(track: MarkerTrack, pairs: list[Pair], left: list[Blob], right: li
     blob of the window, a search hit) over the window's own blob."""
     best = None
     pred = track.predicted_floats() if track.seen and pairs else None
+    others = _other_points(track, scene)
     for p in pairs:
-        c = judge(track, p, (left[p.li], right[p.ri]), scene, cfg, pred=pred)
+        c = judge(track, p, (left[p.li], right[p.ri]), scene, cfg, pred=pred, others=others)
         if c is None:
             continue
         if penalties is not None:

@@ -20,7 +20,7 @@ import numpy as np
 from handrecon.markers.autotune_ball import ball_template, find_ball
 from handrecon.markers.autotune_blobs import mean_hue
 from handrecon.markers.colors import MarkerColor
-from handrecon.markers.segment import hsv_boxes
+from handrecon.markers.segment import channel_luts, gate_bits
 
 
 def _disc_hue(hsv: np.ndarray, uv: np.ndarray, r: float) -> float | None:
@@ -46,9 +46,7 @@ def _in_its_colour(hsv: np.ndarray, uv: np.ndarray, r: float, colour: MarkerColo
     win = hsv[y0:y1, x0:x1]
     yy, xx = np.mgrid[y0:y1, x0:x1]
     disc = (xx - uv[0]) ** 2 + (yy - uv[1]) ** 2 <= (0.8 * r) ** 2
-    passed = np.zeros(win.shape[:2], bool)
-    for lo, hi in hsv_boxes(colour):
-        passed |= cv2.inRange(win, lo, hi) > 0
+    passed = gate_bits(win, channel_luts([colour])) > 0
     return float(passed[disc].mean()) if disc.any() else 0.0
 
 

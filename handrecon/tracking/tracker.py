@@ -475,11 +475,11 @@ class StereoTracker:
             if v == 1:
                 # The right view's place: the left one moved by the held markers' shift
                 # between the views (one depth for a hand in the start pose).
-                shifts = [self.tracks[m].views[1].uv - self.tracks[m].views[0].uv for m in held
+                offsets = [self.tracks[m].views[1].uv - self.tracks[m].views[0].uv for m in held
                           if self.tracks[m].views[0].uv is not None and self.tracks[m].views[1].uv is not None]
-                if not shifts:
+                if not offsets:
                     return None
-                guess = balls[0] + median_point(shifts)
+                guess = balls[0] + median_point(offsets)
             found = ball_by_shading(images[v], guess, r, search if v == 0 else 2.0 * r, views, self.model[t.name])
             if found is None:
                 return None
