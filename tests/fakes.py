@@ -22,12 +22,13 @@ import numpy as np
 STEP = 7  # grey levels between consecutive counters: survives MJPG compression
 
 
-def read_video_frames(path) -> list[np.ndarray]:
-    """Every frame cv2 can decode from the video at ``path`` (not trusting its header)."""
+def read_video_frames(path, limit: int | None = None) -> list[np.ndarray]:
+    """Every frame cv2 can decode from the video at ``path`` (not trusting its header), or
+    its first ``limit``."""
     cap = cv2.VideoCapture(str(path))
     assert cap.isOpened(), f"{path} does not open"
     frames = []
-    while True:
+    while limit is None or len(frames) < limit:
         ok, img = cap.read()
         if not ok:
             break

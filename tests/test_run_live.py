@@ -10,15 +10,11 @@ from handrecon.loop.points_file import read_points, validate_record
 from fakes import read_video_frames
 
 
-def _frames(path, n):
-    return read_video_frames(path)[:n]
-
-
 def test_live_run_with_a_bad_frame_and_a_device_that_stops(take_session, fake_capture_factory,
                                                           tmp_path, capsys):
     grant = {cv2.CAP_PROP_FRAME_WIDTH: 640, cv2.CAP_PROP_FRAME_HEIGHT: 480, cv2.CAP_PROP_FPS: 30}
-    fake_capture_factory.add(0, grant=grant, frames=_frames(take_session / "left.avi", 75))
-    fake_capture_factory.add(2, grant=grant, frames=_frames(take_session / "right.avi", 75),
+    fake_capture_factory.add(0, grant=grant, frames=read_video_frames(take_session / "left.avi", 75))
+    fake_capture_factory.add(2, grant=grant, frames=read_video_frames(take_session / "right.avi", 75),
                              undecodable={30}, stop_after=40)
     points = tmp_path / "live.jsonl"
     rc = main(["run", "--left", "/dev/video0", "--right", "/dev/video2",

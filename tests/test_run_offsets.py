@@ -17,10 +17,6 @@ from fakes import read_video_frames
 GRANT = {cv2.CAP_PROP_FRAME_WIDTH: 640, cv2.CAP_PROP_FRAME_HEIGHT: 480, cv2.CAP_PROP_FPS: 30}
 
 
-def _frames(path, n):
-    return read_video_frames(path)[:n]
-
-
 def _stamped_devices(factory, session, offset: float) -> list[float]:
     """Fake /dev/video0 and /dev/video2 serving the take; each left frame is stamped 30 ms
     before its grab returns (on the monotonic clock, as V4L2 does), the right's
@@ -30,9 +26,9 @@ def _stamped_devices(factory, session, offset: float) -> list[float]:
     def left_grab(g: int) -> None:
         left_stamps.append(time.monotonic() - 0.030)
 
-    factory.add(0, grant=GRANT, frames=_frames(session / "left.avi", 25), on_grab=left_grab,
+    factory.add(0, grant=GRANT, frames=read_video_frames(session / "left.avi", 25), on_grab=left_grab,
                 stamp=lambda g: left_stamps[g])
-    factory.add(2, grant=GRANT, frames=_frames(session / "right.avi", 25),
+    factory.add(2, grant=GRANT, frames=read_video_frames(session / "right.avi", 25),
                 stamp=lambda g: left_stamps[g] + offset)
     return left_stamps
 
@@ -123,7 +119,7 @@ def test_a_late_right_camera_without_timestamps_is_aligned_from_the_first_pairs(
     assert abs(said - 1000 * 0.5 / 30) < 1.0, line
     records = read_points(points)
     assert all(abs(r["dt_right"] - 0.5 / 30) < 1e-3 for r in records[1:])
-    late, sync = score(points, late_take / "truth.jsonl"), None
+    late = score(points, late_take / "truth.jsonl")
     sync_points = tmp_path / "sync.jsonl"
     assert _replay(take_session, take_session, sync_points) == 0
     sync = score(sync_points, take_session / "truth.jsonl")
