@@ -148,6 +148,22 @@ class Spawned:
         return rc, "".join(self._out), "".join(self._err)
 
 
+def run_args(session: Path, *flags, videos: Path | None = None, **over) -> list[str]:
+    """``run`` arguments for a rendered session: its stereo.yaml, colors.yaml and hand.yaml,
+    the videos beside them or in ``videos``; ``flags`` first (as given, paths made str),
+    then options from ``over`` (``max_frames=3`` is ``--max-frames 3``; None leaves one out)."""
+    take = session if videos is None else videos
+    args = {"--left": take / "left.avi", "--right": take / "right.avi",
+            "--calib": session / "stereo.yaml", "--colors": session / "colors.yaml",
+            "--hand": session / "hand.yaml"}
+    args.update({"--" + k.replace("_", "-"): v for k, v in over.items()})
+    out = ["run", *(str(f) for f in flags)]
+    for k, v in args.items():
+        if v is not None:
+            out += [k, str(v)]
+    return out
+
+
 def calibrate_and_tune(folder: Path) -> None:
     """A rendered session set up as a user does: calibrated from its boards (9x6, 25 mm)
     into ``stereo.yaml``, colours tuned with ``--auto`` on its left video into

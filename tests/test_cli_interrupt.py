@@ -16,7 +16,7 @@ from pathlib import Path
 
 import cv2
 import pytest
-from clitools import Spawned, Tree, problem_lines
+from clitools import Spawned, Tree, problem_lines, run_args
 from fakes import read_video_frames
 
 from handrecon.calib.calib_io import load_calibration
@@ -103,9 +103,7 @@ def long_take(take_session, tmp_path_factory):
 
 
 def _run_args(take: Path, long: Path, out: Path, *extra) -> list:
-    return ["run", "--left", long / "left.avi", "--right", long / "right.avi",
-            "--calib", take / "stereo.yaml", "--colors", take / "colors.yaml",
-            "--hand", take / "hand.yaml", "--points", out / "p.jsonl", *extra]
+    return run_args(take, *extra, videos=long, points=out / "p.jsonl")
 
 
 def _wait_lines(path: Path, n: int, child: Spawned, timeout: float = 120.0) -> None:

@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 import pytest
 import yaml
-from clitools import PROGRESS, Tree, cli, one_line, problem_lines
+from clitools import PROGRESS, Tree, cli, one_line, problem_lines, run_args
 
 from handrecon import FINGERS
 from handrecon.hand.model import load_hand_model
@@ -24,17 +24,6 @@ from handrecon.loop.points_file import read_points
 def take(take_session):
     return take_session
 
-
-def run_args(take: Path, *extra, **over) -> list[str]:
-    args = {"--left": take / "left.avi", "--right": take / "right.avi",
-            "--calib": take / "stereo.yaml", "--colors": take / "colors.yaml",
-            "--hand": take / "hand.yaml"}
-    args.update({"--" + k.replace("_", "-"): v for k, v in over.items()})
-    out = ["run", *extra]
-    for k, v in args.items():
-        if v is not None:
-            out += [k, str(v)]
-    return out
 
 
 def refused(args: list[str], folder: Path, *words: str) -> str:

@@ -19,6 +19,7 @@ import pytest
 from handrecon import FINGERS
 from handrecon.cli.app import main
 from handrecon.loop.points_file import read_points, validate_record
+from clitools import run_args
 from mocap_oracles import bvh_joint_positions, quat_to_matrix
 
 # liblsl's data connection breaks off on machines without IPv6 unless its config disables
@@ -30,10 +31,8 @@ JOINTS = ("base", "p1", "p2", "tip")
 PINCHERS = FINGERS[1:]
 
 
-def run_args(folder: Path, *flags: str) -> list[str]:
-    return ["run", "--left", str(folder / "left.avi"), "--right", str(folder / "right.avi"),
-            "--calib", str(folder / "stereo.yaml"), "--colors", str(folder / "colors.yaml"),
-            "--hand", str(folder / "hand.yaml"), "--no-render", *flags]
+def _run_args(folder: Path, *flags: str) -> list[str]:
+    return run_args(folder, "--no-render", *flags)
 
 
 class _Collector:
@@ -106,11 +105,11 @@ def replays(take_session, tmp_path_factory):
     lsl = _LslReader(name)
     files = {k: out / f"take.{k}" for k in ("c3d", "csv", "bvh")}
     try:
-        rc_a = main(run_args(take_session, "--points", str(out / "a.jsonl"), "--lsl", name,
+        rc_a = main(_run_args(take_session, "--points", str(out / "a.jsonl"), "--lsl", name,
                              "--lsl-wait", "60", "--osc", f"127.0.0.1:{osc_a.port}",
                              "--c3d", str(files["c3d"]), "--csv", str(files["csv"]),
                              "--bvh", str(files["bvh"])))
-        rc_b = main(run_args(take_session, "--points", str(out / "b.jsonl"), "--osc",
+        rc_b = main(_run_args(take_session, "--points", str(out / "b.jsonl"), "--osc",
                              str(osc_b.port), "--osc-scheme", "vmc", "--smooth", "one-euro"))
     finally:
         lsl.done.set()

@@ -4,6 +4,7 @@ and `run` reports the pinch where the rendered balls touch and not where they ar
 from __future__ import annotations
 
 import pytest
+from clitools import run_args
 
 from handrecon.cli.app import main
 from handrecon.loop.points_file import read_points
@@ -26,9 +27,8 @@ def pinch_take(take_session, tmp_path_factory):
 
 def test_a_rendered_pinch_is_reported_where_the_balls_touch(take_session, pinch_take, tmp_path):
     points = tmp_path / "p.jsonl"
-    assert main(["run", "--left", str(pinch_take / "left.avi"), "--right", str(pinch_take / "right.avi"),
-                 "--calib", str(take_session / "stereo.yaml"), "--colors", str(take_session / "colors.yaml"),
-                 "--hand", str(pinch_take / "hand.yaml"), "--points", str(points), "--no-render"]) == 0
+    assert main(run_args(take_session, "--no-render", videos=pinch_take, hand=pinch_take / "hand.yaml",
+                         points=points)) == 0
     truth = {t["frame"]: t["pinch_mm"]["index"] for t in load_truth(pinch_take / "truth.jsonl")}
     records = read_points(points)
     touching = [r for r in records if truth[r["frame"]] < 5.0]

@@ -12,6 +12,7 @@ import pytest
 
 from handrecon.cli.app import main
 from handrecon.loop.points_file import read_points, validate_record
+from clitools import run_args
 from fakes import read_video_frames
 
 GRANT = {cv2.CAP_PROP_FRAME_WIDTH: 640, cv2.CAP_PROP_FRAME_HEIGHT: 480, cv2.CAP_PROP_FPS: 30}
@@ -34,10 +35,8 @@ def _stamped_devices(factory, session, offset: float) -> list[float]:
 
 
 def _run(session, points, *extra) -> int:
-    return main(["run", "--left", "/dev/video0", "--right", "/dev/video2",
-                 "--calib", str(session / "stereo.yaml"), "--colors", str(session / "colors.yaml"),
-                 "--hand", str(session / "hand.yaml"), "--points", str(points), "--no-render",
-                 "--max-frames", "20", *extra])
+    return main(run_args(session, "--no-render", "--max-frames", "20", *extra,
+                         left="/dev/video0", right="/dev/video2", points=points))
 
 
 def test_driver_timestamps_reach_the_points_file(take_session, fake_capture_factory, tmp_path, capsys):
@@ -70,9 +69,7 @@ def test_an_impossible_offset_is_one_line_before_anything_opens(take_session, tm
 
 
 def _replay(take, session, points, *extra) -> int:
-    return main(["run", "--left", str(take / "left.avi"), "--right", str(take / "right.avi"),
-                 "--calib", str(session / "stereo.yaml"), "--colors", str(session / "colors.yaml"),
-                 "--hand", str(session / "hand.yaml"), "--points", str(points), "--no-render", *extra])
+    return main(run_args(session, "--no-render", *extra, videos=take, points=points))
 
 
 def test_a_replay_without_capture_times_reads_its_offset_ahead_from_the_motion(take_session, tmp_path, capsys):

@@ -12,21 +12,12 @@ from pathlib import Path
 import cv2
 import pytest
 
+from clitools import run_args
+
 from handrecon.cli.app import main
 from handrecon.evaluate.score import score
 from handrecon.loop.points_file import read_points, validate_record
 
-
-def run_args(folder: Path, *flags: str, **over) -> list[str]:
-    """``run`` arguments for the take in ``folder``; ``over`` maps option names to values."""
-    args = {"--left": folder / "left.avi", "--right": folder / "right.avi",
-            "--calib": folder / "stereo.yaml", "--colors": folder / "colors.yaml",
-            "--hand": folder / "hand.yaml"}
-    args.update(over)
-    out = ["run", *flags]
-    for k, v in args.items():
-        out += [k, str(v)]
-    return out
 
 
 @pytest.fixture(scope="module")
@@ -38,7 +29,7 @@ def session(take_session):
 def replay(session):
     points = session / "points.jsonl"
     video = session / "hand.avi"
-    assert main(run_args(session, **{"--points": points, "--video": video})) == 0
+    assert main(run_args(session, points=points, video=video)) == 0
     return points, video
 
 
@@ -103,7 +94,7 @@ def test_one_video_shorter(session, tmp_path, capsys):
     short = tmp_path / "right_short.avi"
     _copy_frames(session / "right.avi", short, 30)
     points = tmp_path / "p.jsonl"
-    rc = main(run_args(session, "--no-render", **{"--right": short, "--points": points}))
+    rc = main(run_args(session, "--no-render", right=short, points=points))
     assert rc != 0
     line = _one_error_line(capsys)
     assert "right_short.avi" in line and "30" in line
@@ -114,12 +105,12 @@ def test_one_video_shorter(session, tmp_path, capsys):
 def test_corrupt_video(session, tmp_path, capsys):
     bad = tmp_path / "bad.avi"
     bad.write_bytes(os.urandom(20000))
-    rc = main(run_args(session, "--no-render", **{"--left": bad}))
+    rc = main(run_args(session, "--no-render", left=bad))
     assert rc != 0 and "bad.avi" in _one_error_line(capsys)
 
 
 def test_missing_device(session, capsys):
-    rc = main(run_args(session, **{"--left": "/dev/video93", "--right": "/dev/video94"}))
+    rc = main(run_args(session, left="/dev/video93", right="/dev/video94"))
     assert rc != 0 and "/dev/video93" in _one_error_line(capsys)
 
 
@@ -128,7 +119,7 @@ def test_calibration_of_another_size(session, tmp_path, capsys):
     other = tmp_path / "stereo.yaml"
     other.write_text(text)
     points = tmp_path / "p.jsonl"
-    rc = main(run_args(session, **{"--calib": other, "--points": points}))
+    rc = main(run_args(session, calib=other, points=points))
     line = _one_error_line(capsys)
     assert rc != 0 and "1280x480" in line and "640x480" in line
 
@@ -141,7 +132,7 @@ def test_sigint_leaves_valid_outputs(session, tmp_path):
     _copy_frames(session / "left.avi", long_l, 300)
     _copy_frames(session / "right.avi", long_r, 300)
     cmd = [sys.executable, "-m", "handrecon"] + run_args(
-        session, **{"--left": long_l, "--right": long_r, "--points": points, "--video": video})
+        session, left=long_l, right=long_r, points=points, video=video)
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
@@ -168,7 +159,7 @@ def test_swapped_cameras_end_with_a_hint_not_silence(session, capsys):
     """--left and --right swapped: no marker pairs (the disparity has the wrong sign), and
     the run ends with one warning line saying what to check, not just 0 % tracked."""
     args = run_args(session, "--no-render", "--max-frames", "25",
-                    **{"--left": session / "right.avi", "--right": session / "left.avi"})
+                    left=session / "right.avi", right=session / "left.avi")
     assert main(args) == 0
     err = [l for l in capsys.readouterr().err.splitlines() if l.startswith("warning: no marker")]
     assert len(err) == 1 and "swapped" in err[0]
