@@ -159,15 +159,22 @@ def _radius(blobs) -> float:
     return float(np.median([b.radius for b in blobs]))
 
 
-def _look_for(hsv: np.ndarray, skin: np.ndarray, name: str, known: dict[str, Blob]):
+def _layout_of(hsv: np.ndarray, known: dict[str, Blob]) -> tuple[dict, float, np.ndarray | None]:
+    """What the ``known`` markers say of the others: the fitted start-pose layout (name ->
+    (2,) px), their median radius px and their shading template (None: no template)."""
+    fit, _ = fit_layout({n: b.uv for n, b in known.items()})
+    r = _radius(known.values())
+    return fit, r, ball_template(hsv[:, :, 2], [b.uv for b in known.values()], r)
+
+
+def _look_for(hsv: np.ndarray, skin: np.ndarray, name: str, known: dict[str, Blob], layout=None):
     """(ball or None, fitted place, search radius): marker ``name`` looked for as a ball
     (:func:`find_ball`) where the layout of the ``known`` markers puts it: shaded like
-    them, its finger attached, of a hue none of them has."""
-    fit, _ = fit_layout({n: b.uv for n, b in known.items()})
+    them, its finger attached, of a hue none of them has. ``layout``: their
+    :func:`_layout_of`, where the caller has it."""
+    fit, r, template = layout or _layout_of(hsv, known)
     right, up = layout_axes(fit)
-    r = _radius(known.values())
     search = search_radius(fit, name, r, wide=True)
-    template = ball_template(hsv[:, :, 2], [b.uv for b in known.values()], r)
     ball = find_ball(hsv, skin, fit[name], r, search, [b.hue for b in known.values()], template,
                      finger_run(name, right, up))
     return ball, fit[name], search
@@ -287,16 +294,15 @@ def _verify_pass(hsv: np.ndarray, skin: np.ndarray, out: dict[str, Blob],
     for n in MARKER_NAMES:
         b = out[n]
         others = {m: out[m] for m in MARKER_NAMES if m != n}
-        fit, _ = fit_layout({m: o.uv for m, o in others.items()})
-        r = _radius(others.values())
+        layout = _layout_of(hsv, others)
+        fit, r, template = layout
         d = float(np.linalg.norm(b.uv - fit[n]))
         doubtful = context_fraction(hsv, b) > CONTEXT_DOUBT
-        template = ball_template(hsv[:, :, 2], [b.uv for b in others.values()], r)
         like = (ball_likeness(hsv[:, :, 2], b.uv, template) >= BALL_NCC if template is not None
                 else blob_shading(hsv, b) >= 0.6 * SHADED_CV)
         if like and not doubtful and d <= search_radius(fit, n, r):
             continue
-        ball, p, wide = _look_for(hsv, skin, n, others)
+        ball, p, wide = _look_for(hsv, skin, n, others, layout)
         if ball is None:
             if doubtful and not (like and d <= wide):
                 return (f"{n}: its blob at {b.uv[0]:.0f},{b.uv[1]:.0f} is part of a larger region of its "
