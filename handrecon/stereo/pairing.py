@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from handrecon.stereo.reproject import reproject
+from handrecon.stereo.reproject import triangulate_rows
 
 
 @dataclass(slots=True)
@@ -45,30 +45,38 @@ def pair_groups(groups: list[tuple], Q: np.ndarray, R1: np.ndarray, row_tol: flo
                 sign: float = 1.0) -> list[list[Pair]]:
     """:func:`pair_candidates` for several markers at once (one triangulation for all:
     per call, numpy's overhead exceeds the arithmetic of a handful of points). A group is
-    (left, right) or (left, right, extra): ``extra`` px is added to its row tolerance (the
-    error bound of right observations moved in time)."""
+    (left, right) or (left, right, extra): left (N, 2) and right (M, 2) rectified px, as
+    arrays or as lists of [x, y]; ``extra`` px is added to its row tolerance (the error
+    bound of right observations moved in time)."""
     combos: list[tuple[int, int, int, float, float, float, float, float]] = []
+    rows: list[tuple[float, float, float, float]] = []
     for g, group in enumerate(groups):
-        left, right = group[0], group[1]
         tol = row_tol + (group[2] if len(group) > 2 else 0.0)
-        L = np.asarray(left, np.float64).reshape(-1, 2).tolist()
-        R = np.asarray(right, np.float64).reshape(-1, 2).tolist()
-        for i, (xl, yl) in enumerate(L):
+        R = _rows(group[1])
+        for i, (xl, yl) in enumerate(_rows(group[0])):
             for j, (xr, yr) in enumerate(R):
                 dy = abs(yl - yr)
                 if dy <= tol and (xl - xr) * sign > 0:  # NaN fails both
                     combos.append((g, i, j, xl, yl, xr, yr, dy))
+                    rows.append((xl, yl, xr, yr))
     out: list[list[Pair]] = [[] for _ in groups]
     if not combos:
         return out
-    c = np.array([k[3:7] for k in combos])
-    xyz = reproject(c[:, :2], c[:, 2:], Q, R1)
-    rect_z = (xyz @ np.asarray(R1, np.float64).T)[:, 2].tolist()
-    ok = np.isfinite(xyz).all(axis=1).tolist()
+    tri = triangulate_rows(np.array(rows), np.ascontiguousarray(Q, np.float64),
+                           np.ascontiguousarray(R1, np.float64))
+    ok = tri[:, 4].tolist()
+    rect_z = tri[:, 3].tolist()
     for k, (g, i, j, xl, yl, xr, yr, dy) in enumerate(combos):
         if ok[k]:
-            out[g].append(Pair(i, j, (xl, yl), (xr, yr), dy, xl - xr, xyz[k], rect_z[k]))
+            out[g].append(Pair(i, j, (xl, yl), (xr, yr), dy, xl - xr, tri[k, :3], rect_z[k]))
     return out
+
+
+def _rows(points) -> list:
+    """(N, 2) px as a list of [x, y] Python floats (a list of pairs passes as it is)."""
+    if type(points) is list:
+        return points
+    return np.asarray(points, np.float64).reshape(-1, 2).tolist()
 
 
 def depth_error(depth: float, focal: float, baseline: float, disparity_px: float = 1.0) -> float:

@@ -10,6 +10,11 @@ rectified ones, as returned by ``cv2.stereoRectify``).
 from __future__ import annotations
 
 import numpy as np
+from llvmlite import ir
+from numba.core import types
+from numba.extending import intrinsic
+
+from handrecon.core.jit import kernel
 
 
 def reproject(uv_left: np.ndarray, uv_right: np.ndarray, Q: np.ndarray, R1: np.ndarray) -> np.ndarray:
@@ -42,3 +47,71 @@ def reproject(uv_left: np.ndarray, uv_right: np.ndarray, Q: np.ndarray, R1: np.n
     rect[bad] = np.nan
     # Row vectors: p_cam = R1^T p_rect  <=>  p_cam^T = p_rect^T R1.
     return rect @ R
+
+
+@intrinsic
+def _fma(typingctx, a, b, c):
+    """a * b + c rounded once (LLVM's fma): the step of the matrix products numpy's BLAS
+    makes, so that :func:`triangulate_rows` gives :func:`reproject`'s bits."""
+    def codegen(context, builder, signature, args):
+        d = ir.DoubleType()
+        fn = builder.module.declare_intrinsic("llvm.fma", [d], ir.FunctionType(d, [d, d, d]))
+        return builder.call(fn, args)
+    return types.float64(types.float64, types.float64, types.float64), codegen
+
+
+@kernel
+def _triangulate(c: np.ndarray, Q: np.ndarray, R1: np.ndarray) -> np.ndarray:
+    n = c.shape[0]
+    out = np.empty((n, 5))
+    hom = np.empty(4)
+    rect = np.empty(3)
+    cam = np.empty(3)
+    for k in range(n):
+        hom[0] = c[k, 0]
+        hom[1] = c[k, 1]
+        hom[2] = c[k, 0] - c[k, 2]
+        hom[3] = 1.0
+        # hom @ Q.T, then / w: each sum in the order, and with the rounding, of numpy's.
+        w = hom[0] * Q[3, 0]
+        for j in range(1, 4):
+            w = _fma(hom[j], Q[3, j], w)
+        good = True
+        for i in range(3):
+            s = hom[0] * Q[i, 0]
+            for j in range(1, 4):
+                s = _fma(hom[j], Q[i, j], s)
+            rect[i] = s / w
+            good = good and np.isfinite(rect[i])
+        if not (good and rect[2] > 0.0):
+            out[k, :] = np.nan
+            out[k, 4] = 0.0
+            continue
+        # p_cam = R1^T p_rect (row vectors: p_rect @ R1), and its rectified depth back.
+        for i in range(3):
+            s = rect[0] * R1[0, i]
+            for j in range(1, 3):
+                s = _fma(rect[j], R1[j, i], s)
+            cam[i] = s
+            out[k, i] = s
+        z = cam[0] * R1[2, 0]
+        for j in range(1, 3):
+            z = _fma(cam[j], R1[2, j], z)
+        out[k, 3] = z
+        out[k, 4] = 1.0 if np.isfinite(cam[0]) and np.isfinite(cam[1]) and np.isfinite(cam[2]) else 0.0
+    return out
+
+
+def triangulate_rows(c: np.ndarray, Q: np.ndarray, R1: np.ndarray) -> np.ndarray:
+    """:func:`reproject` of (K, 4) rows (x_l, y_l, x_r, y_r) rectified px in one compiled
+    loop (numpy's per-call cost exceeds the arithmetic of a handful of points), with each
+    point's depth in the rectified frame: (K, 5) rows (X, Y, Z mm in the left camera frame,
+    rectified depth mm, 1.0 where the point is finite else 0.0). Q: (4, 4), R1: (3, 3)
+    float64, C-contiguous."""
+    return _triangulate(c, Q, R1)
+
+
+def warm_up() -> None:
+    """Compile (or load from the cache) the triangulation kernel."""
+    eye = np.eye(4)
+    triangulate_rows(np.array([[10.0, 5.0, 2.0, 5.0]]), eye, np.ascontiguousarray(eye[:3, :3]))

@@ -24,7 +24,7 @@ import numpy as np
 
 from handrecon.core.numeric import floats3, median
 from handrecon.hand.reach import HandReach
-from handrecon.markers.detect import Blob
+from handrecon.markers.detect import Blob, Window
 from handrecon.stereo.pairing import Pair
 from handrecon.tracking.state import MarkerTrack, TrackerConfig
 
@@ -70,12 +70,7 @@ def size_error(track: MarkerTrack, view: int, blob: Blob, X, scene: Scene,
     R = track.radius_mm(view)
     if R is None or blob.found_by == "look":
         return None  # (a look's match says nothing new of its size: it was found by its shading)
-    expect = scene.focal[view] * R / max(distance_to_camera(X, view, scene), 1.0)
-    e = abs(math.log(max(blob.radius, 0.5) / expect))
-    over = 0.5 * math.log(max(blob.area, 1.0) / (math.pi * expect * expect))
-    if not blob.limb:  # a mask's radius, short of the limb's (the gate cuts the blurred edge)
-        return max(over / cfg.size_tol, e / _AREA_RADIUS_TOL)
-    return max(over, 0.5 * e) / cfg.size_tol
+    return _size_fraction(blob, scene.focal[view] * R / max(distance_to_camera(X, view, scene), 1.0), cfg.size_tol)
 
 
 def hand_excess(name: str, X, scene: Scene, cfg: TrackerConfig, first: bool = False) -> float | None:
@@ -90,19 +85,37 @@ def hand_excess(name: str, X, scene: Scene, cfg: TrackerConfig, first: bool = Fa
         e = scene.hand.excess(name, X)
         allow = scene.hand.allowance
         return None if e > allow else e / allow
-    pts = [p for m, p in scene.others.items() if m != name]
-    if len(pts) < 2:
-        # Nothing to judge a marker seen for the first time by: not taken alone.
-        return None if first else 0.0
-    med = [median(p[k] for p in pts) for k in range(3)]
     x, y, z = floats3(X)
-    d = math.sqrt((x - med[0]) ** 2 + (y - med[1]) ** 2 + (z - med[2]) ** 2)
-    if d > cfg.hand_span_mm:
+    return _start_excess(_others_median(name, scene), first, x, y, z, cfg)
+
+
+def _start_excess(med: list[float] | None, first: bool, x: float, y: float, z: float,
+                  cfg: TrackerConfig) -> float | None:
+    """:func:`hand_excess` before the start pose, ``med`` the other markers' median point
+    (None when fewer than two: nothing to judge a marker seen for the first time by, so
+    it is not taken alone)."""
+    if med is None:
+        return None if first else 0.0
+    mx, my, mz = med
+    if math.sqrt((x - mx) ** 2 + (y - my) ** 2 + (z - mz) ** 2) > cfg.hand_span_mm:
         return None
     if not first:
         return 0.0
-    dz = abs(z - med[2])
+    dz = abs(z - mz)
     return None if dz > cfg.start_depth_mm else (dz / cfg.start_depth_mm) ** 2
+
+
+# Cost added to a candidate for how it was found, over the window's own blob.
+_ALTERNATIVE = 1.5  # another blob in the window: the marker's blob is usually CAMSHIFT's
+
+
+def window_candidates(w: Window) -> tuple[list[Blob], list[float]]:
+    """A window's blobs to pair (its marker's own blob where clean, then the other
+    sizeable ones) and the cost added to each for how it was found."""
+    b = w.blob
+    if b is not None and not (b.merged or b.doubtful):
+        return [b, *w.others], [0.0] + [_ALTERNATIVE] * len(w.others)
+    return list(w.others), [_ALTERNATIVE] * len(w.others)
 
 
 def judge(track: MarkerTrack, pair: Pair, blobs: tuple[Blob, Blob], scene: Scene,
@@ -110,43 +123,103 @@ def judge(track: MarkerTrack, pair: Pair, blobs: tuple[Blob, Blob], scene: Scene
           others: list[list[float]] | None = None) -> float | None:
     """The cost of taking ``pair`` (its blobs in the left and right view) for ``track``'s
     marker, or None when a gate refuses it. ``pred``: the track's predicted position as
-    three floats, ``others``: the other markers' points of ``scene`` as three floats each,
-    where the caller judges many pairs of one track (else made here)."""
-    # Plain floats throughout: numpy's per-call cost on a 3-vector is ~10x the arithmetic.
-    X = pair.xyz.tolist()
-    inside = hand_excess(track.name, X, scene, cfg, first=not track.seen)
-    if inside is None:
-        return None
-    cost = inside * inside
+    three floats, ``others``: the other markers' points of ``scene`` as three floats each
+    (else made here)."""
     if pred is None and track.seen:
         pred = track.predicted_floats()
-    if pred is not None and track.since < 10**5:
-        k = track.since + 1  # frames from its last fix to this one
-        gate = cfg.motion_gate(k)
-        d = _dist(X, pred)
-        if d > gate:
-            return None
-        sigma = 0.3 * gate
-        cost += (d / sigma) ** 2
-    for v in (0, 1):
-        e = size_error(track, v, blobs[v], X, scene, cfg)
-        if e is not None:
+    return _Judge(track, scene, cfg, pred, others).cost(pair.xyz.tolist(), pair.row_error, blobs[0], blobs[1],
+                                                        row_sigma)
+
+
+class _Judge:
+    """:func:`judge` for the pairs of one track in one frame: what does not depend on the
+    pair is worked out once, and each pair's tests run on plain floats in one call
+    (numpy's per-call cost on a 3-vector is ~10x the arithmetic, a Python call ~0.2 us).
+    Each sum is the one :func:`hand_excess`, :func:`size_error` and
+    :func:`distance_to_camera` make, in their order: the same costs to the last bit."""
+
+    __slots__ = ("name", "hand", "allow", "med", "first", "cfg", "pred", "gate", "sigma", "fR", "centre",
+                 "size_tol", "others")
+
+    def __init__(self, track: MarkerTrack, scene: Scene, cfg: TrackerConfig,
+                 pred: tuple[float, float, float] | None, others: list[list[float]] | None) -> None:
+        self.name = track.name
+        self.first = not track.seen
+        self.hand = scene.hand
+        self.allow = scene.hand.allowance if scene.hand is not None else 0.0
+        self.med = None if scene.hand is not None else _others_median(track.name, scene)
+        self.cfg = cfg
+        self.pred = pred if track.since < 10**5 else None
+        self.gate = cfg.motion_gate(track.since + 1) if self.pred is not None else 0.0
+        self.sigma = 0.3 * self.gate
+        # Per view: focal px times the learnt radius mm (None before it is learnt).
+        self.fR = tuple(None if (R := track.radius_mm(v)) is None else scene.focal[v] * R for v in (0, 1))
+        self.centre = floats3(scene.right_centre)
+        self.size_tol = cfg.size_tol
+        self.others = _other_points(track, scene) if others is None else others
+
+    def cost(self, X: list[float], row_error: float, bl: Blob, br: Blob, row_sigma: float = 1.0) -> float | None:
+        """The cost of the pair at ``X`` (x, y, z) mm with rows ``row_error`` px apart and
+        blobs ``bl``, ``br``, or None when a gate refuses it."""
+        x, y, z = X
+        if self.hand is not None:
+            e = self.hand.excess(self.name, X)
+            if e > self.allow:
+                return None
+            inside = e / self.allow
+        else:
+            inside = _start_excess(self.med, self.first, x, y, z, self.cfg)
+            if inside is None:
+                return None
+        cost = inside * inside
+        if self.pred is not None:
+            px, py, pz = self.pred
+            d = math.sqrt((x - px) ** 2 + (y - py) ** 2 + (z - pz) ** 2)
+            if d > self.gate:
+                return None
+            cost += (d / self.sigma) ** 2
+        for v, b in ((0, bl), (1, br)):
+            fR = self.fR[v]
+            if fR is None or b.found_by == "look":
+                continue  # (a look's match says nothing new of its size: it was found by its shading)
+            if v:
+                cx, cy, cz = self.centre
+                dx, dy, dz = x - cx, y - cy, z - cz
+                expect = fR / max(math.sqrt(dx * dx + dy * dy + dz * dz), 1.0)
+            else:
+                expect = fR / max(math.sqrt(x * x + y * y + z * z), 1.0)
+            e = _size_fraction(b, expect, self.size_tol)
             if e > 1.0:
                 return None
             cost += (e / 0.3) ** 2
-    # One ball seen from two points a few degrees apart has about one size in both views.
-    if blobs[0].limb and blobs[1].limb:
-        lr = abs(math.log(blobs[0].radius / max(blobs[1].radius, 0.5)))
-        if lr > 2.0 * cfg.size_tol:
-            return None
-        cost += (lr / cfg.size_tol) ** 2
-    cost += (pair.row_error / row_sigma) ** 2
-    if others is None:
-        others = _other_points(track, scene)
-    for p in others:
-        if _dist(X, p) < 8.0:
-            return None  # one place holds one ball
-    return cost
+        # One ball seen from two points a few degrees apart has about one size in both views.
+        if bl.limb and br.limb:
+            lr = abs(math.log(bl.radius / max(br.radius, 0.5)))
+            if lr > 2.0 * self.size_tol:
+                return None
+            cost += (lr / self.size_tol) ** 2
+        cost += (row_error / row_sigma) ** 2
+        for ox, oy, oz in self.others:
+            if math.sqrt((x - ox) ** 2 + (y - oy) ** 2 + (z - oz) ** 2) < 8.0:
+                return None  # one place holds one ball
+        return cost
+
+def _others_median(name: str, scene: Scene) -> list[float] | None:
+    """Per coordinate, the median of the other markers' points of ``scene`` (None when
+    fewer than two: nothing to judge a marker by before the start pose)."""
+    pts = [p for m, p in scene.others.items() if m != name]
+    if len(pts) < 2:
+        return None
+    return [median(p[k] for p in pts) for k in range(3)]
+
+
+def _size_fraction(blob: Blob, expect: float, size_tol: float) -> float:
+    """:func:`size_error` of ``blob`` against the ball's image radius ``expect`` px."""
+    e = abs(math.log(max(blob.radius, 0.5) / expect))
+    over = 0.5 * math.log(max(blob.area, 1.0) / (math.pi * expect * expect))
+    if not blob.limb:  # a mask's radius, short of the limb's (the gate cuts the blurred edge)
+        return max(over / size_tol, e / _AREA_RADIUS_TOL)
+    return max(over, 0.5 * e) / size_tol
 
 
 def _other_points(track: MarkerTrack, scene: Scene) -> list[list[float]]:
@@ -168,14 +241,15 @@ def _dist(a, b) -> float:
 def best_pair(track: MarkerTrack, pairs: list[Pair], left: list[Blob], right: list[Blob], scene: Scene,
               cfg: TrackerConfig, penalties: tuple[list[float], list[float]] | None = None
               ) -> tuple[Pair, float] | None:
-    """The least-cost pair the gates let through, with its cost, or None. ``penalties``:
-    per left and per right candidate, a cost added for how it was found (an alternative
-    blob of the window, a search hit) over the window's own blob."""
+    """The least-cost pair the gates let through, with its cost, or None (the first of
+    equal costs). ``penalties``: per left and per right candidate, a cost added for how it
+    was found (an alternative blob of the window, a search hit) over the window's own blob."""
+    if not pairs:
+        return None
+    j = _Judge(track, scene, cfg, track.predicted_floats() if track.seen else None, None)
     best = None
-    pred = track.predicted_floats() if track.seen and pairs else None
-    others = _other_points(track, scene)
     for p in pairs:
-        c = judge(track, p, (left[p.li], right[p.ri]), scene, cfg, pred=pred, others=others)
+        c = j.cost(p.xyz.tolist(), p.row_error, left[p.li], right[p.ri])
         if c is None:
             continue
         if penalties is not None:

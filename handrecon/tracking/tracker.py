@@ -37,10 +37,12 @@ from handrecon.markers.look import cut_template
 from handrecon.markers.search import MAX_CANDIDATES, Candidate, find_candidates
 from handrecon.markers.segment import channel_luts, hsv_boxes
 from handrecon.stereo.pairing import pair_candidates, pair_groups
+from handrecon.stereo.reproject import warm_up as triangulation_warm_up
 from handrecon.stereo.rectify import Rectifier
 from handrecon.stereo.time_align import PairTiming, ViewTrack, shifts
 from handrecon.stereo.time_align import warm_up as sync_warm_up
-from handrecon.tracking.label import Scene, best_pair, dist, distance_to_camera, hand_excess, size_error
+from handrecon.tracking.label import (Scene, best_pair, dist, distance_to_camera, hand_excess, size_error,
+                                      window_candidates)
 from handrecon.tracking.look_recovery import find_by_look, find_near_prediction, find_on_row, looks_like
 from handrecon.tracking.projection import RawProjector, warm_up as _warm_projection
 from handrecon.tracking.search import as_blob, project_region, rectified, region_points, row_bands
@@ -48,8 +50,6 @@ from handrecon.tracking.shading_search import ball_by_shading
 from handrecon.tracking.state import MarkerTrack, StereoMarker, TrackerConfig, ViewReport
 from handrecon.tracking.windows import view_windows
 
-# Cost added to a candidate for how it was found, over the window's own blob.
-_ALTERNATIVE = 1.5  # another blob in the window: the marker's blob is usually CAMSHIFT's
 _LOOK_RENEW = 4  # frames between cuts of a marker's look (it changes slowly)
 _MAX_ALIGN_ERR_PX = 2.0  # the row tolerance grows by at most this for a moved right observation
 _OFFSET_ROW_PX = 20.0  # rows further apart than this are two things, not one ball at two times
@@ -238,38 +238,33 @@ class StereoTracker:
     def _label_windows(self, by_name: dict[str, list[Window | None]], scene: Scene) -> dict[str, tuple]:
         """Each marker's best pair among its windows' blobs (the marker's own and the
         other sizeable ones), where the hand allows one."""
-        cands: dict[str, tuple[list[Blob], list[Blob], list[float], list[float]]] = {}
-        flat: list[list[np.ndarray]] = [[], []]
-        for n, ws in by_name.items():
-            lists: list[list[Blob]] = [[], []]
-            pens: list[list[float]] = [[], []]
-            for v, w in enumerate(ws):
-                if w is None:
-                    continue
-                if w.blob is not None and not (w.blob.merged or w.blob.doubtful):
-                    lists[v].append(w.blob)
-                    pens[v].append(0.0)
-                for o in w.others:
-                    lists[v].append(o)
-                    pens[v].append(_ALTERNATIVE)
-            if lists[0] and lists[1]:
-                cands[n] = (lists[0], lists[1], pens[0], pens[1])
-                for v in (0, 1):
-                    flat[v].extend(b.uv for b in lists[v])
+        cands: list[tuple[str, list[Blob], list[Blob], list[float], list[float]]] = []
+        raw: tuple[list, list] = ([], [])  # all markers' candidate centres per view: one mapping each
+        for n, (wl, wr) in by_name.items():
+            if wl is None or wr is None:
+                continue
+            L, pl = window_candidates(wl)
+            R, pr = window_candidates(wr)
+            if L and R:
+                cands.append((n, L, R, pl, pr))
+                raw[0].extend([tuple(b.uv.tolist()) for b in L])
+                raw[1].extend([tuple(b.uv.tolist()) for b in R])
         if not cands:
             return {}
-        rl = self.rect.left(np.array(flat[0])) if flat[0] else np.zeros((0, 2))
-        rr = self.rect.right(np.array(flat[1])) if flat[1] else np.zeros((0, 2))
+        rl, rr = self.rect.left_points(raw[0]), self.rect.right_points(raw[1])
         groups = []
         il = ir = 0
-        for n, (L, R, _, _) in cands.items():
-            shifted, extra = self._to_left_time(n, rr[ir:ir + len(R)])
-            groups.append((rl[il:il + len(L)], shifted, extra))
+        for n, L, R, _, _ in cands:
+            right = rr[ir:ir + len(R)]
+            s = self._shift.get(n)  # its right-view image moved to the left frame's time
+            if s is not None:
+                du, dv = float(s[0]), float(s[1])
+                right = [[x + du, y + dv] for x, y in right]
+            groups.append((rl[il:il + len(L)], right, 0.0 if s is None else s[2]))
             il += len(L)
             ir += len(R)
         out: dict[str, tuple] = {}
-        for (n, (L, R, pl, pr)), pairs in zip(cands.items(), pair_groups(groups, self.Q, self.R1, self.cfg.row_tol,
-                                                                          self.sign)):
+        for (n, L, R, pl, pr), pairs in zip(cands, pair_groups(groups, self.Q, self.R1, self.cfg.row_tol, self.sign)):
             best = best_pair(self.tracks[n], pairs, L, R, scene, self.cfg, (pl, pr))
             if best is not None:
                 p = best[0]
@@ -807,3 +802,4 @@ def warm_up() -> None:
     forward_neighbour_filter(blob, 3)
     _warm_projection()
     sync_warm_up()  # the time alignment's kernels (handrecon.stereo.time_align)
+    triangulation_warm_up()  # the pairing's (handrecon.stereo.reproject)
