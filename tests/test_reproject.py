@@ -4,7 +4,7 @@ import cv2
 import numpy as np
 import pytest
 
-from handrecon.stereo.reproject import reproject
+from handrecon.stereo.reproject import reproject, triangulate_rows
 
 
 @pytest.fixture(scope="module")
@@ -85,3 +85,27 @@ def test_one_px_of_disparity_on_the_demo_rig_at_45_cm():
                                               r.R, r.T.reshape(3, 1), alpha=0)
     got, _ = _depth_per_px(Q, R1, P1)
     assert 4.4 <= got <= 4.8, got
+
+
+def test_compiled_rows_are_opencvs_triangulation_and_numpys_reprojection(rig):
+    """triangulate_rows against cv2.triangulatePoints (an independent oracle) and against
+    the numpy reprojection on random pairs, bad rows (NaN, zero and wrong-signed
+    disparity) included: the same rows are refused, the rest agree to float rounding."""
+    rng = np.random.default_rng(11)
+    X = np.c_[rng.uniform(-150, 150, 400), rng.uniform(-120, 120, 400), rng.uniform(250, 900, 400)]
+    uv_l, uv_r = _project_rectified(X, rig)
+    uv_r[:, 1] += rng.uniform(-2.0, 2.0, len(X))  # rows off by noise: only the left row counts
+    uv_l[0, 0] = np.nan
+    uv_r[1, 0] = uv_l[1, 0]  # zero disparity
+    uv_r[2, 0] = uv_l[2, 0] + 30.0  # behind the rig
+    Q, R1 = np.ascontiguousarray(rig["Q"]), np.ascontiguousarray(rig["R1"])
+    out = triangulate_rows(np.c_[uv_l, uv_r], Q, R1)
+    ref = reproject(uv_l, uv_r, Q, R1)
+    ok = np.isfinite(ref).all(axis=1)
+    assert not ok[:3].any() and ok[3:].all()
+    assert np.array_equal(out[:, 4] == 1.0, ok)
+    assert np.allclose(out[ok, :3], ref[ok], rtol=1e-13, atol=1e-10)
+    assert np.allclose(out[ok, 3], (ref[ok] @ R1.T)[:, 2], rtol=1e-13, atol=1e-10)
+    h = cv2.triangulatePoints(rig["P1"], rig["P2"], uv_l[ok].T, np.c_[uv_r[ok, 0], uv_l[ok, 1]].T)
+    oracle = (h[:3] / h[3]).T @ R1  # rectified frame -> left camera frame
+    assert np.abs(out[ok, :3] - oracle).max() < 1e-6 * np.abs(oracle).max()
