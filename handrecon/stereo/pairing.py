@@ -49,7 +49,7 @@ def pair_groups(groups: list[tuple], Q: np.ndarray, R1: np.ndarray, row_tol: flo
     arrays or as lists of [x, y]; ``extra`` px is added to its row tolerance (the error
     bound of right observations moved in time)."""
     combos: list[tuple[int, int, int, float, float, float, float, float]] = []
-    rows: list[tuple[float, float, float, float]] = []
+    rows: list[float] = []  # x_l, y_l, x_r, y_r of each pair, flat
     for g, group in enumerate(groups):
         tol = row_tol + (group[2] if len(group) > 2 else 0.0)
         R = _rows(group[1])
@@ -58,12 +58,11 @@ def pair_groups(groups: list[tuple], Q: np.ndarray, R1: np.ndarray, row_tol: flo
                 dy = abs(yl - yr)
                 if dy <= tol and (xl - xr) * sign > 0:  # NaN fails both
                     combos.append((g, i, j, xl, yl, xr, yr, dy))
-                    rows.append((xl, yl, xr, yr))
+                    rows += (xl, yl, xr, yr)
     out: list[list[Pair]] = [[] for _ in groups]
     if not combos:
         return out
-    tri = triangulate_rows(np.array(rows), np.ascontiguousarray(Q, np.float64),
-                           np.ascontiguousarray(R1, np.float64))
+    tri = triangulate_rows(np.fromiter(rows, np.float64, len(rows)), Q, R1)
     ok = tri[:, 4].tolist()
     rect_z = tri[:, 3].tolist()
     for k, (g, i, j, xl, yl, xr, yr, dy) in enumerate(combos):

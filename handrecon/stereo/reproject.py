@@ -62,15 +62,15 @@ def _fma(typingctx, a, b, c):
 
 @kernel
 def _triangulate(c: np.ndarray, Q: np.ndarray, R1: np.ndarray) -> np.ndarray:
-    n = c.shape[0]
+    n = c.shape[0] // 4
     out = np.empty((n, 5))
     hom = np.empty(4)
     rect = np.empty(3)
     cam = np.empty(3)
     for k in range(n):
-        hom[0] = c[k, 0]
-        hom[1] = c[k, 1]
-        hom[2] = c[k, 0] - c[k, 2]
+        hom[0] = c[4 * k]
+        hom[1] = c[4 * k + 1]
+        hom[2] = c[4 * k] - c[4 * k + 2]
         hom[3] = 1.0
         # hom @ Q.T, then / w: each sum in the order, and with the rounding, of numpy's.
         w = hom[0] * Q[3, 0]
@@ -103,15 +103,22 @@ def _triangulate(c: np.ndarray, Q: np.ndarray, R1: np.ndarray) -> np.ndarray:
 
 
 def triangulate_rows(c: np.ndarray, Q: np.ndarray, R1: np.ndarray) -> np.ndarray:
-    """:func:`reproject` of (K, 4) rows (x_l, y_l, x_r, y_r) rectified px in one compiled
-    loop (numpy's per-call cost exceeds the arithmetic of a handful of points), with each
-    point's depth in the rectified frame: (K, 5) rows (X, Y, Z mm in the left camera frame,
-    rectified depth mm, 1.0 where the point is finite else 0.0). Q: (4, 4), R1: (3, 3)
-    float64, C-contiguous."""
-    return _triangulate(c, Q, R1)
+    """:func:`reproject` of (K, 4) rows (x_l, y_l, x_r, y_r) rectified px (or the same
+    flattened, (4K,)) in one compiled loop (numpy's per-call cost exceeds the arithmetic
+    of a handful of points), with each point's depth in the rectified frame: (K, 5) rows
+    (X, Y, Z mm in the left camera frame, rectified depth mm, 1.0 where the point is finite
+    else 0.0). Q: (4, 4), R1: (3, 3)."""
+    return _triangulate(_flat(c).reshape(-1), _flat(Q), _flat(R1))
+
+
+def _flat(a: np.ndarray) -> np.ndarray:
+    """``a`` as C-contiguous float64 (itself when it is one already: the usual case)."""
+    if type(a) is np.ndarray and a.dtype == np.float64 and a.flags.c_contiguous:
+        return a
+    return np.ascontiguousarray(a, np.float64)
 
 
 def warm_up() -> None:
     """Compile (or load from the cache) the triangulation kernel."""
     eye = np.eye(4)
-    triangulate_rows(np.array([[10.0, 5.0, 2.0, 5.0]]), eye, np.ascontiguousarray(eye[:3, :3]))
+    triangulate_rows(np.array([10.0, 5.0, 2.0, 5.0]), eye, np.ascontiguousarray(eye[:3, :3]))

@@ -127,82 +127,83 @@ def judge(track: MarkerTrack, pair: Pair, blobs: tuple[Blob, Blob], scene: Scene
     (else made here)."""
     if pred is None and track.seen:
         pred = track.predicted_floats()
-    return _Judge(track, scene, cfg, pred, others).cost(pair.xyz.tolist(), pair.row_error, blobs[0], blobs[1],
-                                                        row_sigma)
+    return _costs(track, [pair], {pair.li: blobs[0]}, {pair.ri: blobs[1]}, scene, cfg, pred, others, row_sigma)[0]
 
 
-class _Judge:
-    """:func:`judge` for the pairs of one track in one frame: what does not depend on the
-    pair is worked out once, and each pair's tests run on plain floats in one call
-    (numpy's per-call cost on a 3-vector is ~10x the arithmetic, a Python call ~0.2 us).
-    Each sum is the one :func:`hand_excess`, :func:`size_error` and
+def _costs(track: MarkerTrack, pairs: list[Pair], left, right, scene: Scene, cfg: TrackerConfig,
+           pred: tuple[float, float, float] | None, others: list[list[float]] | None,
+           row_sigma: float = 1.0) -> list[float | None]:
+    """:func:`judge` of each of ``pairs`` (blobs ``left[p.li]``, ``right[p.ri]``) in one
+    call: what does not depend on the pair is worked out once, and each pair's tests run
+    on plain floats (numpy's per-call cost on a 3-vector is ~10x the arithmetic, a Python
+    call ~0.2 us). Each sum is the one :func:`hand_excess`, :func:`size_error` and
     :func:`distance_to_camera` make, in their order: the same costs to the last bit."""
-
-    __slots__ = ("name", "hand", "allow", "med", "first", "cfg", "pred", "gate", "sigma", "fR", "centre",
-                 "size_tol", "others")
-
-    def __init__(self, track: MarkerTrack, scene: Scene, cfg: TrackerConfig,
-                 pred: tuple[float, float, float] | None, others: list[list[float]] | None) -> None:
-        self.name = track.name
-        self.first = not track.seen
-        self.hand = scene.hand
-        self.allow = scene.hand.allowance if scene.hand is not None else 0.0
-        self.med = None if scene.hand is not None else _others_median(track.name, scene)
-        self.cfg = cfg
-        self.pred = pred if track.since < 10**5 else None
-        self.gate = cfg.motion_gate(track.since + 1) if self.pred is not None else 0.0
-        self.sigma = 0.3 * self.gate
-        # Per view: focal px times the learnt radius mm (None before it is learnt).
-        self.fR = tuple(None if (R := track.radius_mm(v)) is None else scene.focal[v] * R for v in (0, 1))
-        self.centre = floats3(scene.right_centre)
-        self.size_tol = cfg.size_tol
-        self.others = _other_points(track, scene) if others is None else others
-
-    def cost(self, X: list[float], row_error: float, bl: Blob, br: Blob, row_sigma: float = 1.0) -> float | None:
-        """The cost of the pair at ``X`` (x, y, z) mm with rows ``row_error`` px apart and
-        blobs ``bl``, ``br``, or None when a gate refuses it."""
+    name, first, hand = track.name, not track.seen, scene.hand
+    if hand is not None:
+        allow = hand.allowance
+    else:
+        med = _others_median(name, scene)
+    if track.since >= 10**5:
+        pred = None
+    if pred is not None:
+        px, py, pz = pred
+        gate = cfg.motion_gate(track.since + 1)
+        sigma = 0.3 * gate
+    # Per view: focal px times the learnt radius mm (None before it is learnt).
+    R0, R1 = track.radius_mm(0), track.radius_mm(1)
+    fR0 = None if R0 is None else scene.focal[0] * R0
+    fR1 = None if R1 is None else scene.focal[1] * R1
+    cx, cy, cz = floats3(scene.right_centre)
+    size_tol = cfg.size_tol
+    if others is None:
+        others = _other_points(track, scene)
+    out: list[float | None] = []
+    for p in pairs:
+        out.append(None)
+        X = p.xyz.tolist()
         x, y, z = X
-        if self.hand is not None:
-            e = self.hand.excess(self.name, X)
-            if e > self.allow:
-                return None
-            inside = e / self.allow
+        if hand is not None:
+            e = hand.excess(name, X)
+            if e > allow:
+                continue
+            inside = e / allow
         else:
-            inside = _start_excess(self.med, self.first, x, y, z, self.cfg)
+            inside = _start_excess(med, first, x, y, z, cfg)
             if inside is None:
-                return None
+                continue
         cost = inside * inside
-        if self.pred is not None:
-            px, py, pz = self.pred
+        if pred is not None:
             d = math.sqrt((x - px) ** 2 + (y - py) ** 2 + (z - pz) ** 2)
-            if d > self.gate:
-                return None
-            cost += (d / self.sigma) ** 2
-        for v, b in ((0, bl), (1, br)):
-            fR = self.fR[v]
-            if fR is None or b.found_by == "look":
-                continue  # (a look's match says nothing new of its size: it was found by its shading)
-            if v:
-                cx, cy, cz = self.centre
-                dx, dy, dz = x - cx, y - cy, z - cz
-                expect = fR / max(math.sqrt(dx * dx + dy * dy + dz * dz), 1.0)
-            else:
-                expect = fR / max(math.sqrt(x * x + y * y + z * z), 1.0)
-            e = _size_fraction(b, expect, self.size_tol)
+            if d > gate:
+                continue
+            cost += (d / sigma) ** 2
+        bl, br = left[p.li], right[p.ri]
+        # (a look's match says nothing new of its size: it was found by its shading)
+        if fR0 is not None and bl.found_by != "look":
+            e = _size_fraction(bl, fR0 / max(math.sqrt(x * x + y * y + z * z), 1.0), size_tol)
             if e > 1.0:
-                return None
+                continue
+            cost += (e / 0.3) ** 2
+        if fR1 is not None and br.found_by != "look":
+            dx, dy, dz = x - cx, y - cy, z - cz
+            e = _size_fraction(br, fR1 / max(math.sqrt(dx * dx + dy * dy + dz * dz), 1.0), size_tol)
+            if e > 1.0:
+                continue
             cost += (e / 0.3) ** 2
         # One ball seen from two points a few degrees apart has about one size in both views.
         if bl.limb and br.limb:
             lr = abs(math.log(bl.radius / max(br.radius, 0.5)))
-            if lr > 2.0 * self.size_tol:
-                return None
-            cost += (lr / self.size_tol) ** 2
-        cost += (row_error / row_sigma) ** 2
-        for ox, oy, oz in self.others:
+            if lr > 2.0 * size_tol:
+                continue
+            cost += (lr / size_tol) ** 2
+        cost += (p.row_error / row_sigma) ** 2
+        for ox, oy, oz in others:
             if math.sqrt((x - ox) ** 2 + (y - oy) ** 2 + (z - oz) ** 2) < 8.0:
-                return None  # one place holds one ball
-        return cost
+                break  # one place holds one ball
+        else:
+            out[-1] = cost
+    return out
+
 
 def _others_median(name: str, scene: Scene) -> list[float] | None:
     """Per coordinate, the median of the other markers' points of ``scene`` (None when
@@ -246,10 +247,9 @@ def best_pair(track: MarkerTrack, pairs: list[Pair], left: list[Blob], right: li
     was found (an alternative blob of the window, a search hit) over the window's own blob."""
     if not pairs:
         return None
-    j = _Judge(track, scene, cfg, track.predicted_floats() if track.seen else None, None)
     best = None
-    for p in pairs:
-        c = j.cost(p.xyz.tolist(), p.row_error, left[p.li], right[p.ri])
+    for p, c in zip(pairs, _costs(track, pairs, left, right, scene, cfg,
+                                  track.predicted_floats() if track.seen else None, None)):
         if c is None:
             continue
         if penalties is not None:
