@@ -63,42 +63,25 @@ def _fma(typingctx, a, b, c):
 @kernel
 def _triangulate(c: np.ndarray, Q: np.ndarray, R1: np.ndarray) -> np.ndarray:
     n = c.shape[0] // 4
-    out = np.empty((n, 5))
-    hom = np.empty(4)
-    rect = np.empty(3)
-    cam = np.empty(3)
+    out = np.full((n, 5), np.nan)
     for k in range(n):
-        hom[0] = c[4 * k]
-        hom[1] = c[4 * k + 1]
-        hom[2] = c[4 * k] - c[4 * k + 2]
-        hom[3] = 1.0
-        # hom @ Q.T, then / w: each sum in the order, and with the rounding, of numpy's.
-        w = hom[0] * Q[3, 0]
-        for j in range(1, 4):
-            w = _fma(hom[j], Q[3, j], w)
-        good = True
-        for i in range(3):
-            s = hom[0] * Q[i, 0]
-            for j in range(1, 4):
-                s = _fma(hom[j], Q[i, j], s)
-            rect[i] = s / w
-            good = good and np.isfinite(rect[i])
-        if not (good and rect[2] > 0.0):
-            out[k, :] = np.nan
+        u, v = c[4 * k], c[4 * k + 1]
+        d = u - c[4 * k + 2]
+        # [u v d 1] @ Q.T, then / w: each sum in the order, and with the rounding, of numpy's.
+        w = _fma(1.0, Q[3, 3], _fma(d, Q[3, 2], _fma(v, Q[3, 1], u * Q[3, 0])))
+        X = _fma(1.0, Q[0, 3], _fma(d, Q[0, 2], _fma(v, Q[0, 1], u * Q[0, 0]))) / w
+        Y = _fma(1.0, Q[1, 3], _fma(d, Q[1, 2], _fma(v, Q[1, 1], u * Q[1, 0]))) / w
+        Z = _fma(1.0, Q[2, 3], _fma(d, Q[2, 2], _fma(v, Q[2, 1], u * Q[2, 0]))) / w
+        if not (np.isfinite(X) and np.isfinite(Y) and np.isfinite(Z) and Z > 0.0):
             out[k, 4] = 0.0
             continue
         # p_cam = R1^T p_rect (row vectors: p_rect @ R1), and its rectified depth back.
-        for i in range(3):
-            s = rect[0] * R1[0, i]
-            for j in range(1, 3):
-                s = _fma(rect[j], R1[j, i], s)
-            cam[i] = s
-            out[k, i] = s
-        z = cam[0] * R1[2, 0]
-        for j in range(1, 3):
-            z = _fma(cam[j], R1[2, j], z)
-        out[k, 3] = z
-        out[k, 4] = 1.0 if np.isfinite(cam[0]) and np.isfinite(cam[1]) and np.isfinite(cam[2]) else 0.0
+        x = _fma(Z, R1[2, 0], _fma(Y, R1[1, 0], X * R1[0, 0]))
+        y = _fma(Z, R1[2, 1], _fma(Y, R1[1, 1], X * R1[0, 1]))
+        z = _fma(Z, R1[2, 2], _fma(Y, R1[1, 2], X * R1[0, 2]))
+        out[k, 0], out[k, 1], out[k, 2] = x, y, z
+        out[k, 3] = _fma(z, R1[2, 2], _fma(y, R1[2, 1], x * R1[2, 0]))
+        out[k, 4] = 1.0 if np.isfinite(x) and np.isfinite(y) and np.isfinite(z) else 0.0
     return out
 
 
