@@ -61,10 +61,9 @@ def _fma(typingctx, a, b, c):
 
 
 @kernel
-def _triangulate(c: np.ndarray, Q: np.ndarray, R1: np.ndarray) -> np.ndarray:
-    n = c.shape[0] // 4
-    out = np.full((n, 5), np.nan)
-    for k in range(n):
+def _triangulate(c: np.ndarray, Q: np.ndarray, R1: np.ndarray, out: np.ndarray) -> None:
+    # (Filling the caller's array: returning one costs a microsecond more a call.)
+    for k in range(c.shape[0] // 4):
         u, v = c[4 * k], c[4 * k + 1]
         d = u - c[4 * k + 2]
         # [u v d 1] @ Q.T, then / w: each sum in the order, and with the rounding, of numpy's.
@@ -73,6 +72,7 @@ def _triangulate(c: np.ndarray, Q: np.ndarray, R1: np.ndarray) -> np.ndarray:
         Y = _fma(1.0, Q[1, 3], _fma(d, Q[1, 2], _fma(v, Q[1, 1], u * Q[1, 0]))) / w
         Z = _fma(1.0, Q[2, 3], _fma(d, Q[2, 2], _fma(v, Q[2, 1], u * Q[2, 0]))) / w
         if not (np.isfinite(X) and np.isfinite(Y) and np.isfinite(Z) and Z > 0.0):
+            out[k, :] = np.nan
             out[k, 4] = 0.0
             continue
         # p_cam = R1^T p_rect (row vectors: p_rect @ R1), and its rectified depth back.
@@ -82,7 +82,6 @@ def _triangulate(c: np.ndarray, Q: np.ndarray, R1: np.ndarray) -> np.ndarray:
         out[k, 0], out[k, 1], out[k, 2] = x, y, z
         out[k, 3] = _fma(z, R1[2, 2], _fma(y, R1[2, 1], x * R1[2, 0]))
         out[k, 4] = 1.0 if np.isfinite(x) and np.isfinite(y) and np.isfinite(z) else 0.0
-    return out
 
 
 def triangulate_rows(c: np.ndarray, Q: np.ndarray, R1: np.ndarray) -> np.ndarray:
@@ -91,7 +90,10 @@ def triangulate_rows(c: np.ndarray, Q: np.ndarray, R1: np.ndarray) -> np.ndarray
     of a handful of points), with each point's depth in the rectified frame: (K, 5) rows
     (X, Y, Z mm in the left camera frame, rectified depth mm, 1.0 where the point is finite
     else 0.0). Q: (4, 4), R1: (3, 3)."""
-    return _triangulate(_flat(c).reshape(-1), _flat(Q), _flat(R1))
+    c = _flat(c).reshape(-1)
+    out = np.empty((len(c) // 4, 5))
+    _triangulate(c, _flat(Q), _flat(R1), out)
+    return out
 
 
 def _flat(a: np.ndarray) -> np.ndarray:

@@ -240,16 +240,17 @@ def _dist(a, b) -> float:
 
 
 def best_pair(track: MarkerTrack, pairs: list[Pair], left: list[Blob], right: list[Blob], scene: Scene,
-              cfg: TrackerConfig, penalties: tuple[list[float], list[float]] | None = None
-              ) -> tuple[Pair, float] | None:
+              cfg: TrackerConfig, penalties: tuple[list[float], list[float]] | None = None,
+              others: list[list[float]] | None = None) -> tuple[Pair, float] | None:
     """The least-cost pair the gates let through, with its cost, or None (the first of
     equal costs). ``penalties``: per left and per right candidate, a cost added for how it
-    was found (an alternative blob of the window, a search hit) over the window's own blob."""
+    was found (an alternative blob of the window, a search hit) over the window's own blob;
+    ``others``: the other markers' points of ``scene`` as three floats each (else made here)."""
     if not pairs:
         return None
     best = None
     for p, c in zip(pairs, _costs(track, pairs, left, right, scene, cfg,
-                                  track.predicted_floats() if track.seen else None, None)):
+                                  track.predicted_floats() if track.seen else None, others)):
         if c is None:
             continue
         if penalties is not None:

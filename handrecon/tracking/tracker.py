@@ -264,12 +264,15 @@ class StereoTracker:
             il += len(L)
             ir += len(R)
         out: dict[str, tuple] = {}
+        placed = {m: p.tolist() for m, p in scene.others.items()}  # scene.others as floats
         for (n, L, R, pl, pr), pairs in zip(cands, pair_groups(groups, self.Q, self.R1, self.cfg.row_tol, self.sign)):
-            best = best_pair(self.tracks[n], pairs, L, R, scene, self.cfg, (pl, pr))
+            best = best_pair(self.tracks[n], pairs, L, R, scene, self.cfg, (pl, pr),
+                             [q for m, q in placed.items() if m != n])
             if best is not None:
                 p = best[0]
                 out[n] = ("pair", L[p.li], R[p.ri], p, "window")
                 scene.others[n] = p.xyz
+                placed[n] = p.xyz.tolist()
         return out
 
     def _recover(self, n: str, ws: list[Window | None], images, scene: Scene) -> tuple | None:
