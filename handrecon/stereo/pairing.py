@@ -63,11 +63,10 @@ def pair_groups(groups: list[tuple], Q: np.ndarray, R1: np.ndarray, row_tol: flo
     if not combos:
         return out
     tri = triangulate_rows(np.fromiter(rows, np.float64, len(rows)), Q, R1)
-    ok = tri[:, 4].tolist()
-    rect_z = tri[:, 3].tolist()
-    for k, (g, i, j, xl, yl, xr, yr, dy) in enumerate(combos):
-        if ok[k]:
-            out[g].append(Pair(i, j, (xl, yl), (xr, yr), dy, xl - xr, tri[k, :3], rect_z[k]))
+    xyz = tri[:, :3]
+    for k, (g, i, j, xl, yl, xr, yr, dy), (_, _, _, rect_z, ok) in zip(range(len(combos)), combos, tri.tolist()):
+        if ok:
+            out[g].append(Pair(i, j, (xl, yl), (xr, yr), dy, xl - xr, xyz[k], rect_z))
     return out
 
 

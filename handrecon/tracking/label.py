@@ -198,8 +198,12 @@ def _costs(track: MarkerTrack, pairs: list[Pair], left, right, scene: Scene, cfg
             cost += (lr / size_tol) ** 2
         cost += (p.row_error / row_sigma) ** 2
         for ox, oy, oz in others:
+            # One place holds one ball. (A point over 8.5 mm off along an axis is over 8 mm
+            # away whatever the rounding: the distance is only summed for the near ones.)
+            if abs(x - ox) > 8.5 or abs(y - oy) > 8.5 or abs(z - oz) > 8.5:
+                continue
             if math.sqrt((x - ox) ** 2 + (y - oy) ** 2 + (z - oz) ** 2) < 8.0:
-                break  # one place holds one ball
+                break
         else:
             out[-1] = cost
     return out
