@@ -80,9 +80,14 @@ class PinchDetector:
     def update(self, xyz: Mapping[str, np.ndarray | None], t: float) -> PinchState:
         c = self.config
         thumb = xyz.get("thumb")
+        pts = [xyz.get(f) for f in PINCH_FINGERS]
+        # Every finger's offset from the thumb in one array step; each gap's length is
+        # ``np.linalg.norm``'s own (the square root of the offset's dot product with itself,
+        # whose rounding a sum of squares in Python would not repeat).
+        seen = [p for p in pts if p is not None] if thumb is not None else []
+        offsets = iter(np.array(seen, float) - np.asarray(thumb, float) if seen else ())
         state = PinchState(active={}, gap_mm={})
-        for f in PINCH_FINGERS:
-            p = xyz.get(f)
+        for f, p in zip(PINCH_FINGERS, pts):
             was = self.active[f]
             if thumb is None or p is None:
                 state.gap_mm[f] = None
@@ -92,7 +97,8 @@ class PinchDetector:
                 now = was and (t - since) <= c.hold_s
             else:
                 self._unseen_since[f] = None
-                gap = float(np.linalg.norm(np.asarray(p, float) - np.asarray(thumb, float))) - 2.0 * c.marker_radius_mm
+                d = next(offsets)
+                gap = math.sqrt(d.dot(d)) - 2.0 * c.marker_radius_mm
                 state.gap_mm[f] = gap
                 now = gap < c.start_mm or (was and gap <= c.end_mm)
             if now and not was:

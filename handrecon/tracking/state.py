@@ -146,6 +146,25 @@ class StereoMarker:
         return self.state == "tracked"
 
 
+def view_report(vm: ViewMarker) -> ViewReport:
+    """One view's state of a marker this frame (after the tracker moved it on)."""
+    uv = vm.uv
+    if uv is None:
+        return ViewReport(None, "lost" if vm.missing else "tracked", vm.window)
+    return ViewReport(tuple(uv.tolist()), "predicted" if vm.missing else "tracked", vm.window)
+
+
+def camera_distances(X: tuple[float, float, float], right_centre: tuple[float, float, float]
+                     ) -> tuple[float, float]:
+    """mm from the left and the right camera's centre to ``X`` (three floats, mm, left
+    camera frame; ``right_centre`` likewise): the same sums as
+    :func:`handrecon.tracking.label.distance_to_camera`, for both views at once."""
+    x, y, z = X
+    cx, cy, cz = right_centre
+    u, v, w = x - cx, y - cy, z - cz
+    return math.sqrt(x * x + y * y + z * z), math.sqrt(u * u + v * v + w * w)
+
+
 def lookup_radius(area: float) -> float:
     """Radius px of a disc of ``area`` px."""
     return math.sqrt(max(area, 0.0) / math.pi)

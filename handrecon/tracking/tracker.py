@@ -40,13 +40,14 @@ from handrecon.stereo.pairing import pair_candidates, pair_groups
 from handrecon.stereo.rectify import Rectifier
 from handrecon.stereo.time_align import PairTiming, ViewTrack, shifts
 from handrecon.stereo.time_align import warm_up as sync_warm_up
-from handrecon.tracking.label import Scene, best_pair, dist, distance_to_camera, hand_excess, size_error
+from handrecon.tracking.label import Scene, best_pair, dist, hand_excess, size_error
 from handrecon.tracking.look_recovery import find_by_look, find_near_prediction, find_on_row, looks_like
 from handrecon.tracking.projection import RawProjector, warm_up as _warm_projection
 from handrecon.tracking.search import as_blob, project_region, rectified, region_points, row_bands
 from handrecon.tracking.shading_search import ball_by_shading
-from handrecon.tracking.state import MarkerTrack, StereoMarker, TrackerConfig, ViewReport
-from handrecon.tracking.windows import view_windows
+from handrecon.tracking.state import (MarkerTrack, StereoMarker, TrackerConfig, ViewReport, camera_distances,
+                                      view_report)
+from handrecon.tracking.windows import expect_areas, view_windows
 
 # Cost added to a candidate for how it was found, over the window's own blob.
 _ALTERNATIVE = 1.5  # another blob in the window: the marker's blob is usually CAMSHIFT's
@@ -84,7 +85,6 @@ class StereoTracker:
         self.focal = (float(rect.K1[0, 0]), float(rect.K2[0, 0]))
         b = -float(rect.P2[0, 3]) / float(rect.P2[0, 0])  # the right camera's x in the rectified frame
         self.right_centre = tuple((np.array([b, 0.0, 0.0]) @ self.R1).tolist())
-        self._cameras = Scene(None, self.focal, self.right_centre, {})  # for a distance to a camera
         self.seeds = seeds_of(model)
         # Each marker's right-view observations over time (rectified px), to move a right
         # observation to the left frame's capture time (free-running cameras).
@@ -113,7 +113,7 @@ class StereoTracker:
         self._size = left.shape[:2]
         images = (left, right)
         tracks = [self.tracks[n] for n in self.names]
-        self._expect_sizes(tracks)
+        expect_areas(tracks, self.focal, self.right_centre)  # what a blob is judged merged against
         windows = [view_windows(tracks, v, self._size, self.cfg) for v in (0, 1)]
         if windows[0] or windows[1]:
             self.detector.run([(left, windows[0]), (right, windows[1])], self.frame)
@@ -219,19 +219,6 @@ class StereoTracker:
         for k, y in zip(rows, yl):
             if abs(y - ur[k][1]) < _OFFSET_ROW_PX:
                 self.offset_rows.append((y, self.right_tracks[todo[k][0]]))
-
-    def _expect_sizes(self, tracks: list[MarkerTrack]) -> None:
-        """Each view's expected disc area px of each marker at its predicted position, from
-        its learnt size (what a blob is judged merged against)."""
-        for t in tracks:
-            pred = t.predicted_floats() if t.seen and t.state != "lost" else None
-            for v, vm in enumerate(t.views):
-                R = t.radius_mm(v) if pred is not None else None
-                if R is None:
-                    vm.expect_area = 0.0
-                else:
-                    r = self.focal[v] * R / max(distance_to_camera(pred, v, self._cameras), 1.0)
-                    vm.expect_area = math.pi * r * r
 
     # ------------------------------------------------------------------ labelling
 
@@ -626,7 +613,9 @@ class StereoTracker:
             d = decided.get(n)
             if d is not None and d[0] == "pair":
                 out[n] = self._commit_pair(self.tracks[n], d, images)
-        hand = self._hand_velocity([self.tracks[n] for n in out])
+        if len(out) == len(self.names):
+            return out  # all tracked (the usual): in the names' order already
+        hand: list = []  # the hand's velocity, made once when a marker needs it
         unseen: list[tuple[str, str]] = []
         for n in self.names:
             if n in out:
@@ -649,7 +638,9 @@ class StereoTracker:
                     # On its own path for a frame or two; beyond that with the hand: a finger
                     # moves with its hand, and its own last velocity (damped) would fling it
                     # off over a long gap.
-                    t.vel = hand if hand is not None and t.since > 2 else 0.8 * t.vel
+                    if t.since > 2 and not hand:
+                        hand.append(self._hand_velocity([self.tracks[m] for m in out]))
+                    t.vel = hand[0] if t.since > 2 and hand[0] is not None else 0.8 * t.vel
                     t.xyz = t.xyz + t.vel
                     t.state = "predicted"
             if t.state != "lost" and t.unseen > cfg.lost_after:
@@ -658,24 +649,27 @@ class StereoTracker:
                 for vm in t.views:
                     vm.uv, vm.vel = None, np.zeros(2)
             unseen.append((n, "one view" if d is not None else "motion"))
-        if unseen:
-            self._place_unseen([(self.tracks[n], s) for n, s in unseen], out)
+        self._place_unseen([(self.tracks[n], s) for n, s in unseen], out)
         return {n: out[n] for n in self.names}
 
     def _commit_pair(self, t: MarkerTrack, d: tuple, images) -> StereoMarker:
         """A marker tracked this frame on pair ``d``: its 3D and per-view state move on."""
         _, bl, br, p, source = d
         X = p.xyz
-        Xf = X.tolist()  # plain floats: the same arithmetic as numpy's, at a tenth of its cost
+        # Plain floats: the same arithmetic as numpy's, at a tenth of its cost.
+        x, y, z = Xf = X.tolist()
         if t.since == 0 and t.xyz is not None:
             a = self.cfg.velocity_alpha
-            t.vel = np.array([a * (x - x0) + (1 - a) * v for x, x0, v in zip(Xf, t.xyz.tolist(), t.vel.tolist())])
+            c = 1 - a
+            (x0, y0, z0), (vx, vy, vz) = t.xyz.tolist(), t.vel.tolist()
+            t.vel = np.array((a * (x - x0) + c * vx, a * (y - y0) + c * vy, a * (z - z0) + c * vz))
         else:
             t.vel = np.zeros(3)
         t.xyz, t.since, t.unseen, t.seen, t.state = X, 0, 0, True, "tracked"
         t.streak += 1
-        for v, b in ((0, bl), (1, br)):
-            self._advance_view(t, v, b, b.found_by != "window" or source == "search", images[v])
+        search = source == "search"
+        self._advance_view(t, 0, bl, search or bl.found_by != "window", images[0])
+        self._advance_view(t, 1, br, search or br.found_by != "window", images[1])
         self._learn_size(t, bl, br, Xf)
         rep = self._report(t, p.uv_left, p.uv_right, p.row_error, source)
         rep.unaligned = t.name in self._shift and self._shift[t.name] is None
@@ -718,51 +712,52 @@ class StereoTracker:
         (velocity from the last frame it measured it; none across a jump to a place found
         by other means than the window), and its look is renewed every few clean frames."""
         vm = t.views[v]
-        a = self.cfg.velocity_alpha
-        uv = b.uv
-        if vm.missing == 0 and vm.uv is not None and not jumped:
-            (x, y), (px, py), (vx, vy) = uv.tolist(), vm.uv.tolist(), vm.vel.tolist()
-            vm.vel = np.array((a * (x - px) + (1 - a) * vx, a * (y - py) + (1 - a) * vy))
-        elif not jumped and vm.uv is not None and vm.missing > 0:
-            vm.vel = 0.5 * (uv - vm.uv) / (vm.missing + 1)
-        else:
+        uv, last = b.uv, vm.uv
+        if last is None or jumped:
             vm.vel = np.zeros(2)
-        jump = b.area / vm.area if vm.area > 0 else 1.0
-        vm.area = b.area if vm.area <= 0 or jumped else 0.7 * vm.area + 0.3 * b.area
-        vm.uv = uv.copy()
+        elif vm.missing == 0:
+            a = self.cfg.velocity_alpha
+            c = 1 - a
+            (x, y), (px, py), (vx, vy) = uv.tolist(), last.tolist(), vm.vel.tolist()
+            vm.vel = np.array((a * (x - px) + c * vx, a * (y - py) + c * vy))
+        else:
+            vm.vel = 0.5 * (uv - last) / (vm.missing + 1)
+        area, new = vm.area, b.area
+        jump = new / area if area > 0 else 1.0
+        vm.area = area = new if area <= 0 or jumped else 0.7 * area + 0.3 * new
+        vm.uv = uv  # not copied: a blob is made anew each frame and its centre never changed in place
         vm.missing = 0
-        vm.last_frame = self.frame
+        vm.last_frame = frame = self.frame
         vm.window = b.window
         # Its look from its own clean measurements only: a look cut where a look was found
         # would carry that match's error on.
-        if not jumped and (vm.look is None or self.frame - vm.look.frame >= _LOOK_RENEW) and 0.8 <= jump <= 1.25:
-            tpl = cut_template(image, uv, vm.radius, self.frame)
+        if not jumped and 0.8 <= jump <= 1.25 and (vm.look is None or frame - vm.look.frame >= _LOOK_RENEW):
+            tpl = cut_template(image, uv, vm.radius, frame)
             if tpl is not None:
                 vm.look = tpl
-        other = t.views[1 - v]
-        other.peer_area = vm.area
+        t.views[1 - v].peer_area = area
 
-    def _learn_size(self, t: MarkerTrack, bl: Blob, br: Blob, X) -> None:
+    def _learn_size(self, t: MarkerTrack, bl: Blob, br: Blob, X: list[float]) -> None:
         """A view that measured the ball on its limb gives its radius in mm as that camera
         sees it: r_px * distance / f. Taken where the blob fills much of its limb circle (a
         ball partly hidden by its own finger still shows its limb), and, where both views
         measured a limb, where they see about one radius (else one limb fit is off). ``X``:
-        (3,) mm, an array or three floats."""
-        ok = [b.limb and 0.6 <= b.area / (math.pi * b.radius * b.radius) <= 1.1 for b in (bl, br)]
-        if ok[0] and ok[1] and abs(math.log(bl.radius / br.radius)) > 0.5 * self.cfg.size_tol:
+        (3,) mm as three floats."""
+        pi = math.pi
+        ok_l = bl.limb and 0.6 <= bl.area / (pi * bl.radius * bl.radius) <= 1.1
+        ok_r = br.limb and 0.6 <= br.area / (pi * br.radius * br.radius) <= 1.1
+        if ok_l and ok_r and abs(math.log(bl.radius / br.radius)) > 0.5 * self.cfg.size_tol:
             return
-        for v, b in ((0, bl), (1, br)):
-            if ok[v]:
-                t.learn_radius(v, b.radius * distance_to_camera(X, v, self._cameras) / self.focal[v])
+        d0, d1 = camera_distances(X, self.right_centre)
+        if ok_l:
+            t.learn_radius(0, bl.radius * d0 / self.focal[0])
+        if ok_r:
+            t.learn_radius(1, br.radius * d1 / self.focal[1])
 
     def _report(self, t: MarkerTrack, uv_l, uv_r, row_error, source: str) -> StereoMarker:
-        views = []
-        for vm in t.views:
-            st = "tracked" if vm.missing == 0 else ("lost" if vm.uv is None else "predicted")
-            uv = None if vm.uv is None else tuple(vm.uv.tolist())
-            views.append(ViewReport(uv, st, vm.window))
-        return StereoMarker(t.state, views[0], views[1], uv_l, uv_r, None if t.xyz is None else t.xyz.copy(),
-                            row_error, source=source)
+        l, r = t.views
+        return StereoMarker(t.state, view_report(l), view_report(r), uv_l, uv_r,
+                            None if t.xyz is None else t.xyz.copy(), row_error, source=source)
 
 
 def _describe(ws: list[Window | None], d: tuple | None) -> str:

@@ -14,19 +14,20 @@ from __future__ import annotations
 import math
 
 from handrecon.markers.detect import ViewMarker, Window, clip_box
-from handrecon.tracking.state import MarkerTrack, TrackerConfig
+from handrecon.tracking.state import MarkerTrack, TrackerConfig, camera_distances
 
 
-def _motion(vms: list[ViewMarker]) -> list[tuple[ViewMarker, float, float, float, float]]:
-    """Per marker with a position: (its view marker, where the view expects it this
-    frame (x, y) raw px, its speed px per frame, its radius px), in plain floats (numpy
-    scalars cost ~10x)."""
+def _motion(tracks: list[MarkerTrack], view: int) -> list[tuple[ViewMarker, float, float, float, float]]:
+    """Per marker with a position in ``view``: (its view marker, where the view expects it
+    this frame (x, y) raw px, its speed px per frame, its radius px), in plain floats
+    (numpy scalars cost ~10x)."""
     out = []
-    for vm in vms:
-        if vm.uv is None:
-            continue
-        (ux, uy), (vx, vy) = vm.uv.tolist(), vm.vel.tolist()
-        out.append((vm, ux + vx, uy + vy, math.hypot(vx, vy), vm.radius))
+    for t in tracks:
+        vm = t.views[view]
+        uv = vm.uv
+        if uv is not None:
+            (ux, uy), (vx, vy) = uv.tolist(), vm.vel.tolist()
+            out.append((vm, ux + vx, uy + vy, math.hypot(vx, vy), vm.radius))
     return out
 
 
@@ -38,21 +39,35 @@ def outer_rectangle(act: list[tuple], size: tuple[int, int], cfg: TrackerConfig
     if not act:
         return None
     H, W = size
-    xs = [a[1] for a in act]
-    ys = [a[2] for a in act]
-    x0, x1, y0, y1 = min(xs), max(xs), min(ys), max(ys)
-    speed = max(a[3] for a in act)
-    rmax = max(a[4] for a in act)
+    # One pass for the bounds, the top speed and radius (min and max as the builtins
+    # pick them: the first of equal values).
+    vm, x0, y0, speed, rmax = act[0]
+    x1, y1, miss = x0, y0, vm.missing
+    for vm, px, py, s, r in act[1:]:
+        if px < x0:
+            x0 = px
+        elif px > x1:
+            x1 = px
+        if py < y0:
+            y0 = py
+        elif py > y1:
+            y1 = py
+        if s > speed:
+            speed = s
+        if r > rmax:
+            rmax = r
+        if vm.missing > miss:
+            miss = vm.missing
     extent = max(x1 - x0, y1 - y0, 4 * rmax)
     grow = min(cfg.outer_max, 2.0 * speed / extent)
     gx, gy = 0.5 * grow * (x1 - x0), 0.5 * grow * (y1 - y0)
-    m = cfg.search_scale * rmax + speed + 2 + max(min(a[0].missing, 4) for a in act) * rmax
+    m = cfg.search_scale * rmax + speed + 2 + (miss if miss < 4 else 4) * rmax
     return clip_box(x0 - gx - m, y0 - gy - m, x1 + gx + m + 1, y1 + gy + m + 1, W, H)
 
 
 def view_windows(tracks: list[MarkerTrack], view: int, size: tuple[int, int], cfg: TrackerConfig) -> list[Window]:
     """Each marker's window in one view, for the markers with a position there."""
-    act = _motion([t.views[view] for t in tracks])
+    act = _motion(tracks, view)
     outer = outer_rectangle(act, size, cfg)
     if outer is None:
         return []
@@ -68,3 +83,26 @@ def view_windows(tracks: list[MarkerTrack], view: int, size: tuple[int, int], cf
         box = (x0, y0, x1, y1) if x1 - x0 >= 2 and y1 - y0 >= 2 else None
         out.append(Window(vm, box, (px, py)))
     return out
+
+
+def expect_areas(tracks: list[MarkerTrack], focal: tuple[float, float], right_centre: tuple[float, float, float]
+                 ) -> None:
+    """Each view's expected disc area px of each marker at its predicted position, from
+    its learnt size (what a blob is judged merged against; 0 where either is unknown).
+    ``focal``: px per view; ``right_centre``: the right camera's centre, mm in the left
+    camera frame."""
+    pi = math.pi
+    for t in tracks:
+        left, right = t.views
+        R0, R1 = t.radius_mm(0), t.radius_mm(1)
+        pred = t.predicted_floats() if (R0 is not None or R1 is not None) and t.seen and t.state != "lost" else None
+        if pred is None:
+            left.expect_area = right.expect_area = 0.0
+            continue
+        d0, d1 = camera_distances(pred, right_centre)
+        for vm, R, f, d in ((left, R0, focal[0], d0), (right, R1, focal[1], d1)):
+            if R is None:
+                vm.expect_area = 0.0
+            else:
+                r = f * R / max(d, 1.0)
+                vm.expect_area = pi * r * r
