@@ -182,43 +182,42 @@ class StereoTracker:
         not moved in time), and the rows of the markers both views measured for the offset
         estimator: a pair whose rows failed because the views were exposed apart is just
         what the offset is read from, so every clean window blob of both views counts."""
-        self.offset_rows = []
+        self.offset_rows = offset_rows = []
         if self.timing is None:
             return
-        t_right = self.timing.t_right
         todo: list[tuple[str, Blob | None, Blob, bool]] = []
         for n in self.names:
             d = decided.get(n)
             if d is not None and d[0] == "pair":
-                todo.append((n, d[1], d[2], d[4] == "search" or d[2].found_by != "window"))
+                br = d[2]
+                todo.append((n, d[1], br, d[4] == "search" or br.found_by != "window"))
                 continue
             wl, wr = by_name[n]
-            bl = wl.blob if wl is not None else None
             br = wr.blob if wr is not None else None
-            if bl is not None and (bl.merged or bl.doubtful):
-                bl = None
-            if br is not None and not (br.merged or br.doubtful):
-                todo.append((n, bl, br, False))
+            if br is None or br.merged or br.doubtful:
+                continue
+            bl = wl.blob if wl is not None else None
+            todo.append((n, None if bl is None or bl.merged or bl.doubtful else bl, br, False))
         if not todo:
             return
         # One mapping per view for all markers, as plain lists (the centres were mapped
         # earlier in the pair: Rectifier remembers them).
-        ur = self.rect.right_points([(float(br.uv[0]), float(br.uv[1])) for _, _, br, _ in todo])
+        ur = self.rect.right_points([tuple(br.uv.tolist()) for _, _, br, _ in todo])
         rows = [k for k, (_, bl, br, _) in enumerate(todo) if bl is not None and bl.limb and br.limb
                 and bl.found_by == br.found_by == "window"]
-        yl = [p[1] for p in self.rect.left_points([(float(todo[k][1].uv[0]), float(todo[k][1].uv[1]))
-                                                    for k in rows])]
-        for k, (n, _, _, jumped) in enumerate(todo):
-            tr = self.right_tracks[n]
+        yl = [p[1] for p in self.rect.left_points([tuple(todo[k][1].uv.tolist()) for k in rows])]
+        t_right, tracks = self.timing.t_right, self.right_tracks
+        for (n, _, _, jumped), uv in zip(todo, ur):
+            tr = tracks[n]
             if jumped:
                 tr.clear()  # found elsewhere than its window: another run of its track
-            tr.push(t_right, ur[k])
+            tr.push(t_right, uv)
         # Rows for the offset from limb-measured window blobs only: a centre found by its
         # look (its highlight elsewhere on the ball) or a mask's centroid carries a bias of
         # its own, which the motion would turn into a false offset.
         for k, y in zip(rows, yl):
             if abs(y - ur[k][1]) < _OFFSET_ROW_PX:
-                self.offset_rows.append((y, self.right_tracks[todo[k][0]]))
+                offset_rows.append((y, tracks[todo[k][0]]))
 
     # ------------------------------------------------------------------ labelling
 
