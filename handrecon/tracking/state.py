@@ -64,7 +64,8 @@ class MarkerTrack:
     """One marker between frames: its 3D state (mm, left camera frame), each view's window
     following (:class:`handrecon.markers.detect.ViewMarker`) and its learnt size.
 
-    xyz: last position (measured, or predicted while not tracked); vel: (3,) mm per frame;
+    xyz: last position (measured, or predicted while not tracked); vel: mm per frame, three
+    floats (its views' ``ViewMarker.vel``, px per frame, are two floats likewise);
     since: frames since it was last tracked (0 this frame); seen: it was ever tracked;
     size: per view, recent r_px * distance / f samples (its radius in mm as each camera
     measures it: one ball has one size at one depth).
@@ -74,7 +75,7 @@ class MarkerTrack:
     views: tuple[ViewMarker, ViewMarker]
     state: str = "lost"
     xyz: np.ndarray | None = None
-    vel: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    vel: tuple[float, float, float] = (0.0, 0.0, 0.0)
     since: int = 10**6
     unseen: int = 10**6  # frames since either view last measured it
     seen: bool = False
@@ -100,7 +101,7 @@ class MarkerTrack:
         where numpy's per-call cost on a 3-vector is ~10x the arithmetic)."""
         if self.xyz is None:
             return None
-        (x, y, z), (vx, vy, vz) = self.xyz.tolist(), self.vel.tolist()
+        (x, y, z), (vx, vy, vz) = self.xyz.tolist(), self.vel
         return x + vx, y + vy, z + vz
 
     def radius_mm(self, view: int) -> float | None:

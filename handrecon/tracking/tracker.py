@@ -625,7 +625,7 @@ class StereoTracker:
             t.since += 1
             if d is not None:  # one view measured it
                 _, v, b, X = d
-                t.vel = 0.8 * t.vel
+                t.vel = _damped(t.vel)
                 t.xyz, t.state, t.unseen = X, "predicted", 0
                 self._advance_view(t, v, b, False, images[v])
                 t.views[1 - v].missing += 1
@@ -639,14 +639,14 @@ class StereoTracker:
                     # off over a long gap.
                     if t.since > 2 and not hand:
                         hand.append(self._hand_velocity([self.tracks[m] for m in out]))
-                    t.vel = hand[0] if t.since > 2 and hand[0] is not None else 0.8 * t.vel
+                    t.vel = hand[0] if t.since > 2 and hand[0] is not None else _damped(t.vel)
                     t.xyz = t.xyz + t.vel
                     t.state = "predicted"
             if t.state != "lost" and t.unseen > cfg.lost_after:
                 t.state = "lost"
-                t.vel = np.zeros(3)
+                t.vel = (0.0, 0.0, 0.0)
                 for vm in t.views:
-                    vm.uv, vm.vel = None, np.zeros(2)
+                    vm.uv, vm.vel = None, (0.0, 0.0)
             unseen.append((n, "one view" if d is not None else "motion"))
         self._place_unseen([(self.tracks[n], s) for n, s in unseen], out)
         return {n: out[n] for n in self.names}
@@ -660,10 +660,10 @@ class StereoTracker:
         if t.since == 0 and t.xyz is not None:
             a = self.cfg.velocity_alpha
             c = 1 - a
-            (x0, y0, z0), (vx, vy, vz) = t.xyz.tolist(), t.vel.tolist()
-            t.vel = np.array((a * (x - x0) + c * vx, a * (y - y0) + c * vy, a * (z - z0) + c * vz))
+            (x0, y0, z0), (vx, vy, vz) = t.xyz.tolist(), t.vel
+            t.vel = (a * (x - x0) + c * vx, a * (y - y0) + c * vy, a * (z - z0) + c * vz)
         else:
-            t.vel = np.zeros(3)
+            t.vel = (0.0, 0.0, 0.0)
         t.xyz, t.since, t.unseen, t.seen, t.state = X, 0, 0, True, "tracked"
         t.streak += 1
         search = source == "search"
@@ -675,11 +675,11 @@ class StereoTracker:
         return rep
 
     @staticmethod
-    def _hand_velocity(tracked: list[MarkerTrack]) -> np.ndarray | None:
-        """(3,) mm per frame: the median velocity of the markers tracked this frame and the
-        one before (how the hand moves), or None with fewer than two."""
+    def _hand_velocity(tracked: list[MarkerTrack]) -> tuple[float, float, float] | None:
+        """mm per frame (three floats): the median velocity of the markers tracked this
+        frame and the one before (how the hand moves), or None with fewer than two."""
         vs = [t.vel for t in tracked if t.streak >= 2]
-        return median_point(vs) if len(vs) >= 2 else None
+        return tuple(median_point(vs).tolist()) if len(vs) >= 2 else None
 
     def _place_unseen(self, tracks: list[tuple[MarkerTrack, str]], out: dict[str, StereoMarker]) -> None:
         """Predicted markers: each view that did not measure the marker is put where its
@@ -701,7 +701,7 @@ class StereoTracker:
                     continue
                 p, q = now[v][k], nxt[v][k]
                 if np.isfinite(p).all() and np.isfinite(q).all():
-                    vm.uv, vm.vel = p.copy(), q - p
+                    vm.uv, vm.vel = p.copy(), tuple((q - p).tolist())
             ul, ur = now_r[0][k], now_r[1][k]
             out[t.name] = self._report(t, tuple(ul.tolist()) if np.isfinite(ul).all() else None,
                                        tuple(ur.tolist()) if np.isfinite(ur).all() else None, None, source)
@@ -713,14 +713,17 @@ class StereoTracker:
         vm = t.views[v]
         uv, last = b.uv, vm.uv
         if last is None or jumped:
-            vm.vel = np.zeros(2)
-        elif vm.missing == 0:
-            a = self.cfg.velocity_alpha
-            c = 1 - a
-            (x, y), (px, py), (vx, vy) = uv.tolist(), last.tolist(), vm.vel.tolist()
-            vm.vel = np.array((a * (x - px) + c * vx, a * (y - py) + c * vy))
+            vm.vel = (0.0, 0.0)
         else:
-            vm.vel = 0.5 * (uv - last) / (vm.missing + 1)
+            (x, y), (px, py) = uv.tolist(), last.tolist()
+            if vm.missing == 0:
+                a = self.cfg.velocity_alpha
+                c = 1 - a
+                vx, vy = vm.vel
+                vm.vel = (a * (x - px) + c * vx, a * (y - py) + c * vy)
+            else:
+                k = vm.missing + 1
+                vm.vel = (0.5 * (x - px) / k, 0.5 * (y - py) / k)
         area, new = vm.area, b.area
         jump = new / area if area > 0 else 1.0
         vm.area = area = new if area <= 0 or jumped else 0.7 * area + 0.3 * new
@@ -757,6 +760,12 @@ class StereoTracker:
         l, r = t.views
         return StereoMarker(t.state, view_report(l), view_report(r), uv_l, uv_r,
                             None if t.xyz is None else t.xyz.copy(), row_error, source=source)
+
+
+def _damped(vel) -> tuple[float, float, float]:
+    """A hidden marker's 3D velocity, mm per frame, damped for one frame."""
+    vx, vy, vz = vel
+    return 0.8 * vx, 0.8 * vy, 0.8 * vz
 
 
 def _describe(ws: list[Window | None], d: tuple | None) -> str:

@@ -26,7 +26,7 @@ def _motion(tracks: list[MarkerTrack], view: int) -> list[tuple[ViewMarker, floa
         vm = t.views[view]
         uv = vm.uv
         if uv is not None:
-            (ux, uy), (vx, vy) = uv.tolist(), vm.vel.tolist()
+            (ux, uy), (vx, vy) = uv.tolist(), vm.vel
             out.append((vm, ux + vx, uy + vy, math.hypot(vx, vy), vm.radius))
     return out
 
