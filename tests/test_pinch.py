@@ -104,3 +104,21 @@ def test_overlay_joins_pinching_markers():
     # The legend gains a line naming the pinch (white text below the five marker lines).
     legend_row = slice(16 * 5 + 4, 16 * 6 + 4)
     assert on[legend_row, :60].max() == 255 and off[legend_row, :60].max() == 0
+
+
+def test_gaps_are_the_centres_distance_to_the_bit_less_two_radii():
+    """The gaps come from one array step for all fingers; each is, to the last bit, the
+    norm numpy gives the finger's offset from the thumb (the thresholds are compared with
+    it), for any mix of lost and present markers."""
+    rng = np.random.default_rng(5)
+    det = PinchDetector(PinchConfig())
+    for k in range(300):
+        xyz = {f: rng.normal(0.0, 60.0, 3) + (0.0, 0.0, 450.0) for f in FINGERS}
+        for f in FINGERS[1:]:
+            if rng.random() < 0.2:
+                xyz[f] = None
+        state = det.update(xyz, k / 30)
+        for f in FINGERS[1:]:
+            want = (None if xyz[f] is None
+                    else float(np.linalg.norm(xyz[f] - xyz["thumb"])) - 2.0 * det.config.marker_radius_mm)
+            assert state.gap_mm[f] == want
