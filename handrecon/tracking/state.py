@@ -147,6 +147,12 @@ class StereoMarker:
         return self.state == "tracked"
 
 
+def damped(vel) -> tuple[float, float, float]:
+    """A hidden marker's velocity (three floats, mm per frame) damped for one frame."""
+    vx, vy, vz = vel
+    return 0.8 * vx, 0.8 * vy, 0.8 * vz
+
+
 def view_report(vm: ViewMarker) -> ViewReport:
     """One view's state of a marker this frame (after the tracker moved it on)."""
     uv = vm.uv

@@ -46,7 +46,7 @@ from handrecon.tracking.projection import RawProjector, warm_up as _warm_project
 from handrecon.tracking.search import as_blob, project_region, rectified, region_points, row_bands
 from handrecon.tracking.shading_search import ball_by_shading
 from handrecon.tracking.state import (MarkerTrack, StereoMarker, TrackerConfig, ViewReport, camera_distances,
-                                      view_report)
+                                      damped, view_report)
 from handrecon.tracking.windows import expect_areas, view_windows
 
 # Cost added to a candidate for how it was found, over the window's own blob.
@@ -614,7 +614,6 @@ class StereoTracker:
                 out[n] = self._commit_pair(self.tracks[n], d, images)
         if len(out) == len(self.names):
             return out  # all tracked (the usual): in the names' order already
-        hand: list = []  # the hand's velocity, made once when a marker needs it
         unseen: list[tuple[str, str]] = []
         for n in self.names:
             if n in out:
@@ -625,7 +624,7 @@ class StereoTracker:
             t.since += 1
             if d is not None:  # one view measured it
                 _, v, b, X = d
-                t.vel = _damped(t.vel)
+                t.vel = damped(t.vel)
                 t.xyz, t.state, t.unseen = X, "predicted", 0
                 self._advance_view(t, v, b, False, images[v])
                 t.views[1 - v].missing += 1
@@ -637,9 +636,8 @@ class StereoTracker:
                     # On its own path for a frame or two; beyond that with the hand: a finger
                     # moves with its hand, and its own last velocity (damped) would fling it
                     # off over a long gap.
-                    if t.since > 2 and not hand:
-                        hand.append(self._hand_velocity([self.tracks[m] for m in out]))
-                    t.vel = hand[0] if t.since > 2 and hand[0] is not None else _damped(t.vel)
+                    hand = self._hand_velocity([self.tracks[m] for m in out]) if t.since > 2 else None
+                    t.vel = hand if hand is not None else damped(t.vel)
                     t.xyz = t.xyz + t.vel
                     t.state = "predicted"
             if t.state != "lost" and t.unseen > cfg.lost_after:
@@ -760,12 +758,6 @@ class StereoTracker:
         l, r = t.views
         return StereoMarker(t.state, view_report(l), view_report(r), uv_l, uv_r,
                             None if t.xyz is None else t.xyz.copy(), row_error, source=source)
-
-
-def _damped(vel) -> tuple[float, float, float]:
-    """A hidden marker's 3D velocity, mm per frame, damped for one frame."""
-    vx, vy, vz = vel
-    return 0.8 * vx, 0.8 * vy, 0.8 * vz
 
 
 def _describe(ws: list[Window | None], d: tuple | None) -> str:
