@@ -64,7 +64,8 @@ class MarkerTrack:
     """One marker between frames: its 3D state (mm, left camera frame), each view's window
     following (:class:`handrecon.markers.detect.ViewMarker`) and its learnt size.
 
-    xyz: last position (measured, or predicted while not tracked); vel: (3,) mm per frame;
+    xyz: last position (measured, or predicted while not tracked); vel: mm per frame, three
+    floats (its views' ``ViewMarker.vel``, px per frame, are two floats likewise);
     since: frames since it was last tracked (0 this frame); seen: it was ever tracked;
     size: per view, recent r_px * distance / f samples (its radius in mm as each camera
     measures it: one ball has one size at one depth).
@@ -74,7 +75,7 @@ class MarkerTrack:
     views: tuple[ViewMarker, ViewMarker]
     state: str = "lost"
     xyz: np.ndarray | None = None
-    vel: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    vel: tuple[float, float, float] = (0.0, 0.0, 0.0)
     since: int = 10**6
     unseen: int = 10**6  # frames since either view last measured it
     seen: bool = False
@@ -100,7 +101,7 @@ class MarkerTrack:
         where numpy's per-call cost on a 3-vector is ~10x the arithmetic)."""
         if self.xyz is None:
             return None
-        (x, y, z), (vx, vy, vz) = self.xyz.tolist(), self.vel.tolist()
+        (x, y, z), (vx, vy, vz) = self.xyz.tolist(), self.vel
         return x + vx, y + vy, z + vz
 
     def radius_mm(self, view: int) -> float | None:
@@ -144,6 +145,31 @@ class StereoMarker:
     @property
     def epipolar_ok(self) -> bool:
         return self.state == "tracked"
+
+
+def damped(vel) -> tuple[float, float, float]:
+    """A hidden marker's velocity (three floats, mm per frame) damped for one frame."""
+    vx, vy, vz = vel
+    return 0.8 * vx, 0.8 * vy, 0.8 * vz
+
+
+def view_report(vm: ViewMarker) -> ViewReport:
+    """One view's state of a marker this frame (after the tracker moved it on)."""
+    uv = vm.uv
+    if uv is None:
+        return ViewReport(None, "lost" if vm.missing else "tracked", vm.window)
+    return ViewReport(tuple(uv.tolist()), "predicted" if vm.missing else "tracked", vm.window)
+
+
+def camera_distances(X: tuple[float, float, float], right_centre: tuple[float, float, float]
+                     ) -> tuple[float, float]:
+    """mm from the left and the right camera's centre to ``X`` (three floats, mm, left
+    camera frame; ``right_centre`` likewise): the same sums as
+    :func:`handrecon.tracking.label.distance_to_camera`, for both views at once."""
+    x, y, z = X
+    cx, cy, cz = right_centre
+    u, v, w = x - cx, y - cy, z - cz
+    return math.sqrt(x * x + y * y + z * z), math.sqrt(u * u + v * v + w * w)
 
 
 def lookup_radius(area: float) -> float:

@@ -41,14 +41,15 @@ from handrecon.stereo.reproject import warm_up as triangulation_warm_up
 from handrecon.stereo.rectify import Rectifier
 from handrecon.stereo.time_align import PairTiming, ViewTrack, shifts
 from handrecon.stereo.time_align import warm_up as sync_warm_up
-from handrecon.tracking.label import (Scene, best_pair, dist, distance_to_camera, hand_excess, size_error,
+from handrecon.tracking.label import (Scene, best_pair, dist, hand_excess, size_error,
                                       window_candidates)
 from handrecon.tracking.look_recovery import find_by_look, find_near_prediction, find_on_row, looks_like
 from handrecon.tracking.projection import RawProjector, warm_up as _warm_projection
 from handrecon.tracking.search import as_blob, project_region, rectified, region_points, row_bands
 from handrecon.tracking.shading_search import ball_by_shading
-from handrecon.tracking.state import MarkerTrack, StereoMarker, TrackerConfig, ViewReport
-from handrecon.tracking.windows import view_windows
+from handrecon.tracking.state import (MarkerTrack, StereoMarker, TrackerConfig, ViewReport, camera_distances,
+                                      damped, view_report)
+from handrecon.tracking.windows import expect_areas, view_windows
 
 _LOOK_RENEW = 4  # frames between cuts of a marker's look (it changes slowly)
 _MAX_ALIGN_ERR_PX = 2.0  # the row tolerance grows by at most this for a moved right observation
@@ -84,7 +85,6 @@ class StereoTracker:
         self.focal = (float(rect.K1[0, 0]), float(rect.K2[0, 0]))
         b = -float(rect.P2[0, 3]) / float(rect.P2[0, 0])  # the right camera's x in the rectified frame
         self.right_centre = tuple((np.array([b, 0.0, 0.0]) @ self.R1).tolist())
-        self._cameras = Scene(None, self.focal, self.right_centre, {})  # for a distance to a camera
         self.seeds = seeds_of(model)
         # Each marker's right-view observations over time (rectified px), to move a right
         # observation to the left frame's capture time (free-running cameras).
@@ -113,7 +113,7 @@ class StereoTracker:
         self._size = left.shape[:2]
         images = (left, right)
         tracks = [self.tracks[n] for n in self.names]
-        self._expect_sizes(tracks)
+        expect_areas(tracks, self.focal, self.right_centre)  # what a blob is judged merged against
         windows = [view_windows(tracks, v, self._size, self.cfg) for v in (0, 1)]
         if windows[0] or windows[1]:
             self.detector.run([(left, windows[0]), (right, windows[1])], self.frame)
@@ -182,56 +182,42 @@ class StereoTracker:
         not moved in time), and the rows of the markers both views measured for the offset
         estimator: a pair whose rows failed because the views were exposed apart is just
         what the offset is read from, so every clean window blob of both views counts."""
-        self.offset_rows = []
+        self.offset_rows = offset_rows = []
         if self.timing is None:
             return
-        t_right = self.timing.t_right
         todo: list[tuple[str, Blob | None, Blob, bool]] = []
         for n in self.names:
             d = decided.get(n)
             if d is not None and d[0] == "pair":
-                todo.append((n, d[1], d[2], d[4] == "search" or d[2].found_by != "window"))
+                br = d[2]
+                todo.append((n, d[1], br, d[4] == "search" or br.found_by != "window"))
                 continue
             wl, wr = by_name[n]
-            bl = wl.blob if wl is not None else None
             br = wr.blob if wr is not None else None
-            if bl is not None and (bl.merged or bl.doubtful):
-                bl = None
-            if br is not None and not (br.merged or br.doubtful):
-                todo.append((n, bl, br, False))
+            if br is None or br.merged or br.doubtful:
+                continue
+            bl = wl.blob if wl is not None else None
+            todo.append((n, None if bl is None or bl.merged or bl.doubtful else bl, br, False))
         if not todo:
             return
         # One mapping per view for all markers, as plain lists (the centres were mapped
         # earlier in the pair: Rectifier remembers them).
-        ur = self.rect.right_points([(float(br.uv[0]), float(br.uv[1])) for _, _, br, _ in todo])
+        ur = self.rect.right_points([tuple(br.uv.tolist()) for _, _, br, _ in todo])
         rows = [k for k, (_, bl, br, _) in enumerate(todo) if bl is not None and bl.limb and br.limb
                 and bl.found_by == br.found_by == "window"]
-        yl = [p[1] for p in self.rect.left_points([(float(todo[k][1].uv[0]), float(todo[k][1].uv[1]))
-                                                    for k in rows])]
-        for k, (n, _, _, jumped) in enumerate(todo):
-            tr = self.right_tracks[n]
+        yl = [p[1] for p in self.rect.left_points([tuple(todo[k][1].uv.tolist()) for k in rows])]
+        t_right, tracks = self.timing.t_right, self.right_tracks
+        for (n, _, _, jumped), uv in zip(todo, ur):
+            tr = tracks[n]
             if jumped:
                 tr.clear()  # found elsewhere than its window: another run of its track
-            tr.push(t_right, ur[k])
+            tr.push(t_right, uv)
         # Rows for the offset from limb-measured window blobs only: a centre found by its
         # look (its highlight elsewhere on the ball) or a mask's centroid carries a bias of
         # its own, which the motion would turn into a false offset.
         for k, y in zip(rows, yl):
             if abs(y - ur[k][1]) < _OFFSET_ROW_PX:
-                self.offset_rows.append((y, self.right_tracks[todo[k][0]]))
-
-    def _expect_sizes(self, tracks: list[MarkerTrack]) -> None:
-        """Each view's expected disc area px of each marker at its predicted position, from
-        its learnt size (what a blob is judged merged against)."""
-        for t in tracks:
-            pred = t.predicted_floats() if t.seen and t.state != "lost" else None
-            for v, vm in enumerate(t.views):
-                R = t.radius_mm(v) if pred is not None else None
-                if R is None:
-                    vm.expect_area = 0.0
-                else:
-                    r = self.focal[v] * R / max(distance_to_camera(pred, v, self._cameras), 1.0)
-                    vm.expect_area = math.pi * r * r
+                offset_rows.append((y, tracks[todo[k][0]]))
 
     # ------------------------------------------------------------------ labelling
 
@@ -624,7 +610,8 @@ class StereoTracker:
             d = decided.get(n)
             if d is not None and d[0] == "pair":
                 out[n] = self._commit_pair(self.tracks[n], d, images)
-        hand = self._hand_velocity([self.tracks[n] for n in out])
+        if len(out) == len(self.names):
+            return out  # all tracked (the usual): in the names' order already
         unseen: list[tuple[str, str]] = []
         for n in self.names:
             if n in out:
@@ -635,7 +622,7 @@ class StereoTracker:
             t.since += 1
             if d is not None:  # one view measured it
                 _, v, b, X = d
-                t.vel = 0.8 * t.vel
+                t.vel = damped(t.vel)
                 t.xyz, t.state, t.unseen = X, "predicted", 0
                 self._advance_view(t, v, b, False, images[v])
                 t.views[1 - v].missing += 1
@@ -647,44 +634,48 @@ class StereoTracker:
                     # On its own path for a frame or two; beyond that with the hand: a finger
                     # moves with its hand, and its own last velocity (damped) would fling it
                     # off over a long gap.
-                    t.vel = hand if hand is not None and t.since > 2 else 0.8 * t.vel
+                    hand = self._hand_velocity([self.tracks[m] for m in out]) if t.since > 2 else None
+                    t.vel = hand if hand is not None else damped(t.vel)
                     t.xyz = t.xyz + t.vel
                     t.state = "predicted"
             if t.state != "lost" and t.unseen > cfg.lost_after:
                 t.state = "lost"
-                t.vel = np.zeros(3)
+                t.vel = (0.0, 0.0, 0.0)
                 for vm in t.views:
-                    vm.uv, vm.vel = None, np.zeros(2)
+                    vm.uv, vm.vel = None, (0.0, 0.0)
             unseen.append((n, "one view" if d is not None else "motion"))
-        if unseen:
-            self._place_unseen([(self.tracks[n], s) for n, s in unseen], out)
+        self._place_unseen([(self.tracks[n], s) for n, s in unseen], out)
         return {n: out[n] for n in self.names}
 
     def _commit_pair(self, t: MarkerTrack, d: tuple, images) -> StereoMarker:
         """A marker tracked this frame on pair ``d``: its 3D and per-view state move on."""
         _, bl, br, p, source = d
         X = p.xyz
-        Xf = X.tolist()  # plain floats: the same arithmetic as numpy's, at a tenth of its cost
+        # Plain floats: the same arithmetic as numpy's, at a tenth of its cost.
+        x, y, z = Xf = X.tolist()
         if t.since == 0 and t.xyz is not None:
             a = self.cfg.velocity_alpha
-            t.vel = np.array([a * (x - x0) + (1 - a) * v for x, x0, v in zip(Xf, t.xyz.tolist(), t.vel.tolist())])
+            c = 1 - a
+            (x0, y0, z0), (vx, vy, vz) = t.xyz.tolist(), t.vel
+            t.vel = (a * (x - x0) + c * vx, a * (y - y0) + c * vy, a * (z - z0) + c * vz)
         else:
-            t.vel = np.zeros(3)
+            t.vel = (0.0, 0.0, 0.0)
         t.xyz, t.since, t.unseen, t.seen, t.state = X, 0, 0, True, "tracked"
         t.streak += 1
-        for v, b in ((0, bl), (1, br)):
-            self._advance_view(t, v, b, b.found_by != "window" or source == "search", images[v])
+        search = source == "search"
+        self._advance_view(t, 0, bl, search or bl.found_by != "window", images[0])
+        self._advance_view(t, 1, br, search or br.found_by != "window", images[1])
         self._learn_size(t, bl, br, Xf)
         rep = self._report(t, p.uv_left, p.uv_right, p.row_error, source)
         rep.unaligned = t.name in self._shift and self._shift[t.name] is None
         return rep
 
     @staticmethod
-    def _hand_velocity(tracked: list[MarkerTrack]) -> np.ndarray | None:
-        """(3,) mm per frame: the median velocity of the markers tracked this frame and the
-        one before (how the hand moves), or None with fewer than two."""
+    def _hand_velocity(tracked: list[MarkerTrack]) -> tuple[float, float, float] | None:
+        """mm per frame (three floats): the median velocity of the markers tracked this
+        frame and the one before (how the hand moves), or None with fewer than two."""
         vs = [t.vel for t in tracked if t.streak >= 2]
-        return median_point(vs) if len(vs) >= 2 else None
+        return tuple(median_point(vs).tolist()) if len(vs) >= 2 else None
 
     def _place_unseen(self, tracks: list[tuple[MarkerTrack, str]], out: dict[str, StereoMarker]) -> None:
         """Predicted markers: each view that did not measure the marker is put where its
@@ -706,7 +697,7 @@ class StereoTracker:
                     continue
                 p, q = now[v][k], nxt[v][k]
                 if np.isfinite(p).all() and np.isfinite(q).all():
-                    vm.uv, vm.vel = p.copy(), q - p
+                    vm.uv, vm.vel = p.copy(), tuple((q - p).tolist())
             ul, ur = now_r[0][k], now_r[1][k]
             out[t.name] = self._report(t, tuple(ul.tolist()) if np.isfinite(ul).all() else None,
                                        tuple(ur.tolist()) if np.isfinite(ur).all() else None, None, source)
@@ -716,51 +707,55 @@ class StereoTracker:
         (velocity from the last frame it measured it; none across a jump to a place found
         by other means than the window), and its look is renewed every few clean frames."""
         vm = t.views[v]
-        a = self.cfg.velocity_alpha
-        uv = b.uv
-        if vm.missing == 0 and vm.uv is not None and not jumped:
-            (x, y), (px, py), (vx, vy) = uv.tolist(), vm.uv.tolist(), vm.vel.tolist()
-            vm.vel = np.array((a * (x - px) + (1 - a) * vx, a * (y - py) + (1 - a) * vy))
-        elif not jumped and vm.uv is not None and vm.missing > 0:
-            vm.vel = 0.5 * (uv - vm.uv) / (vm.missing + 1)
+        uv, last = b.uv, vm.uv
+        if last is None or jumped:
+            vm.vel = (0.0, 0.0)
         else:
-            vm.vel = np.zeros(2)
-        jump = b.area / vm.area if vm.area > 0 else 1.0
-        vm.area = b.area if vm.area <= 0 or jumped else 0.7 * vm.area + 0.3 * b.area
-        vm.uv = uv.copy()
+            (x, y), (px, py) = uv.tolist(), last.tolist()
+            if vm.missing == 0:
+                a = self.cfg.velocity_alpha
+                c = 1 - a
+                vx, vy = vm.vel
+                vm.vel = (a * (x - px) + c * vx, a * (y - py) + c * vy)
+            else:
+                k = vm.missing + 1
+                vm.vel = (0.5 * (x - px) / k, 0.5 * (y - py) / k)
+        area, new = vm.area, b.area
+        jump = new / area if area > 0 else 1.0
+        vm.area = area = new if area <= 0 or jumped else 0.7 * area + 0.3 * new
+        vm.uv = uv  # not copied: a blob is made anew each frame and its centre never changed in place
         vm.missing = 0
-        vm.last_frame = self.frame
+        vm.last_frame = frame = self.frame
         vm.window = b.window
         # Its look from its own clean measurements only: a look cut where a look was found
         # would carry that match's error on.
-        if not jumped and (vm.look is None or self.frame - vm.look.frame >= _LOOK_RENEW) and 0.8 <= jump <= 1.25:
-            tpl = cut_template(image, uv, vm.radius, self.frame)
+        if not jumped and 0.8 <= jump <= 1.25 and (vm.look is None or frame - vm.look.frame >= _LOOK_RENEW):
+            tpl = cut_template(image, uv, vm.radius, frame)
             if tpl is not None:
                 vm.look = tpl
-        other = t.views[1 - v]
-        other.peer_area = vm.area
+        t.views[1 - v].peer_area = area
 
-    def _learn_size(self, t: MarkerTrack, bl: Blob, br: Blob, X) -> None:
+    def _learn_size(self, t: MarkerTrack, bl: Blob, br: Blob, X: list[float]) -> None:
         """A view that measured the ball on its limb gives its radius in mm as that camera
         sees it: r_px * distance / f. Taken where the blob fills much of its limb circle (a
         ball partly hidden by its own finger still shows its limb), and, where both views
         measured a limb, where they see about one radius (else one limb fit is off). ``X``:
-        (3,) mm, an array or three floats."""
-        ok = [b.limb and 0.6 <= b.area / (math.pi * b.radius * b.radius) <= 1.1 for b in (bl, br)]
-        if ok[0] and ok[1] and abs(math.log(bl.radius / br.radius)) > 0.5 * self.cfg.size_tol:
+        (3,) mm as three floats."""
+        pi = math.pi
+        ok_l = bl.limb and 0.6 <= bl.area / (pi * bl.radius * bl.radius) <= 1.1
+        ok_r = br.limb and 0.6 <= br.area / (pi * br.radius * br.radius) <= 1.1
+        if ok_l and ok_r and abs(math.log(bl.radius / br.radius)) > 0.5 * self.cfg.size_tol:
             return
-        for v, b in ((0, bl), (1, br)):
-            if ok[v]:
-                t.learn_radius(v, b.radius * distance_to_camera(X, v, self._cameras) / self.focal[v])
+        d0, d1 = camera_distances(X, self.right_centre)
+        if ok_l:
+            t.learn_radius(0, bl.radius * d0 / self.focal[0])
+        if ok_r:
+            t.learn_radius(1, br.radius * d1 / self.focal[1])
 
     def _report(self, t: MarkerTrack, uv_l, uv_r, row_error, source: str) -> StereoMarker:
-        views = []
-        for vm in t.views:
-            st = "tracked" if vm.missing == 0 else ("lost" if vm.uv is None else "predicted")
-            uv = None if vm.uv is None else tuple(vm.uv.tolist())
-            views.append(ViewReport(uv, st, vm.window))
-        return StereoMarker(t.state, views[0], views[1], uv_l, uv_r, None if t.xyz is None else t.xyz.copy(),
-                            row_error, source=source)
+        l, r = t.views
+        return StereoMarker(t.state, view_report(l), view_report(r), uv_l, uv_r,
+                            None if t.xyz is None else t.xyz.copy(), row_error, source=source)
 
 
 def _describe(ws: list[Window | None], d: tuple | None) -> str:
