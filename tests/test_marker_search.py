@@ -66,3 +66,23 @@ def test_a_marker_touched_by_a_stripe_of_its_colour_is_a_candidate_at_its_visibl
         cs = find_candidates(frame[v], model, ["thumb"])["thumb"]
         true = frame[2]["thumb"][side]["uv"]
         assert min(np.linalg.norm(c.uv - true) for c in cs) < 1.5, side
+
+
+@pytest.mark.parametrize("L", [0, 1, 3, 5])
+def test_one_plane_gate_is_the_lut_gate_search_and_compare(L: int) -> None:
+    """The compiled one-plane mask is what gate_bits, forward_neighbour_filter and
+    cv2.compare give for that plane, on random colour images of odd sizes."""
+    from handrecon.markers.search import _plane_mask
+    from handrecon.markers.segment import forward_neighbour_filter, gate_bits
+
+    rng = np.random.default_rng(L)
+    for trial in range(6):
+        h, w = int(rng.integers(1, 90)), int(rng.integers(1, 150))
+        hsv = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+        hsv[rng.random((h, w)) < 0.4] = (20, 200, 200)  # patches that pass
+        lut = rng.integers(0, 256, (256, 1, 3), dtype=np.uint8)
+        lut[20, 0, 0] = lut[200, 0, 1] = lut[200, 0, 2] = 255
+        for bit in (0, 3, 7):
+            bits = gate_bits(hsv, lut) & np.uint8(1 << bit)
+            ref = cv2.compare(forward_neighbour_filter(bits, L) if L else bits, 0, cv2.CMP_GT)
+            assert np.array_equal(_plane_mask(hsv, lut, bit, L), ref)

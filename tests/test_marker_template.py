@@ -52,3 +52,57 @@ def test_no_look_near_the_border_or_for_tiny_markers() -> None:
     assert cut_template(img, (25.0, 25.0), 3.0, 0) is None
     tpl = cut_template(img, (25.0, 25.0), 10.0, 0)
     assert find_template(img, tpl, (5.0, 25.0), search=4) is None
+
+
+def _brute_bound(grey: np.ndarray, tpl, spread: float) -> float:
+    """The largest masked correlation times spread agreement over all places, in float64
+    numpy (the textbook masked zero-mean correlation, one place at a time)."""
+    m = tpl.mask > 0
+    n = tpl.grey.shape[0]
+    t = tpl.grey[m].astype(float)
+    t = t - t.mean()
+    best = -np.inf
+    for y in range(grey.shape[0] - n + 1):
+        for x in range(grey.shape[1] - n + 1):
+            i = grey[y:y + n, x:x + n][m].astype(float)
+            i = i - i.mean()
+            c = float(t @ i) / np.sqrt(float(t @ t) * float(i @ i))
+            s = float(np.sqrt((i * i).mean()))
+            best = max(best, c * min(spread, s) / max(spread, s, 1e-6))
+    return best
+
+
+def test_the_bound_is_the_brute_force_maximum_and_never_rules_out_a_match() -> None:
+    import cv2
+
+    from handrecon.markers.look import _FLAT, _below
+
+    rng = np.random.default_rng(3)
+    for trial in range(12):
+        img = np.full((70, 90, 3), 90.0)
+        for _ in range(3):
+            _sphere(img, rng.uniform(10, 80, 2), rng.uniform(6, 14))
+        img = np.clip(img + rng.normal(0, 4, img.shape), 0, 255).astype(np.uint8)
+        tpl = cut_template(img, rng.uniform(20, 50, 2), rng.uniform(5, 11), 0)
+        guess = rng.uniform(25, 45, 2)
+        search, sy = int(rng.integers(2, 12)), int(rng.integers(2, 6))
+        gx, gy, h = int(round(guess[0])), int(round(guess[1])), tpl.patch.shape[0] // 2
+        grey = cv2.cvtColor(img[gy - h - sy:gy + h + sy + 1, gx - h - search:gx + h + search + 1], cv2.COLOR_BGR2GRAY)
+        bound = _brute_bound(grey, tpl, tpl.spread)
+        for cut in (bound - 1e-6, bound + 1e-6):
+            assert _below(grey, tpl.grey, tpl.runs, tpl.spread, cut, _FLAT) == (bound < cut)
+        # OpenCV's own search (no floor) scores at most the bound; with a floor above it,
+        # the same search gives None.
+        exact = find_template(img, tpl, guess, search, search_y=sy)
+        assert exact is not None and exact[1] <= bound + 1e-3
+        assert find_template(img, tpl, guess, search, search_y=sy, floor=bound + 0.06) is None
+        assert find_template(img, tpl, guess, search, search_y=sy, floor=bound) is not None
+
+
+def test_a_flat_patch_is_left_to_the_exact_search() -> None:
+    from handrecon.markers.look import _FLAT, _below
+
+    img = _image(((50.3, 60.6), 12.0))
+    tpl = cut_template(img, (50.3, 60.6), 12.0, frame=0)
+    flat = np.full((40, 40), 90, np.uint8)  # the background: no variance at any place
+    assert not _below(flat, tpl.grey, tpl.runs, tpl.spread, 0.75, _FLAT)

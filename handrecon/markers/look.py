@@ -7,6 +7,11 @@ on the synthetic takes, 4-5 mm of depth at 45 cm. The ball's shading (its highli
 darker rim) still differs from the look-alike's, so a patch of the ball, cut from the last
 frame where it was tracked on its own and masked to its disc, is found again by normalised
 cross-correlation plus an image alignment, to ~0.1 px along the epipolar row.
+
+Most searches find no match (a look sought where the marker is hidden, a look-alike that
+is not the ball): those are told apart before OpenCV's masked correlation (~150-220 us,
+float32 through DFTs) by an exact bound on the score it can reach, computed in integers
+(:func:`_below`, compiled); only a search the bound cannot rule out is correlated.
 """
 
 from __future__ import annotations
@@ -17,10 +22,18 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from handrecon.core.jit import kernel
+
 # The patch spans the ball out to its rim, where the shading changes fastest (what pins
 # the position); a round mask leaves out the background behind it, which moves.
 _HALF = 1.0
 _MASK = 0.85
+# The bound (:func:`_below`) against OpenCV's float32 score. Its error, from sums of up to
+# ~2e7 grey levels squared, is ~1e-3 at the flattest patch the bound accepts (a spread
+# of 1e-4 of the patch's energy, below which float32 loses the variance to cancellation
+# and the score can be anything): a search is ruled out only that far below its floor.
+_SLACK = 0.05
+_FLAT = 1e-4
 
 
 @dataclass
@@ -36,6 +49,7 @@ class Template:
     _mask: np.ndarray | None = None
     _grey: np.ndarray | None = None
     _spread: float | None = None
+    _runs: np.ndarray | None = None
 
     @property
     def mask(self) -> np.ndarray:
@@ -61,6 +75,19 @@ class Template:
             self._spread = float(cv2.meanStdDev(self.grey, mask=self.mask)[1][0, 0])
         return self._spread
 
+    @property
+    def runs(self) -> np.ndarray:
+        """(K, 3) int64: the mask's runs of set pixels, (row, first column, end column)."""
+        if self._runs is None:
+            on = np.zeros((self.mask.shape[0], self.mask.shape[1] + 2), np.int8)
+            on[:, 1:-1] = self.mask > 0
+            step = np.diff(on, axis=1)
+            r0, c0 = np.nonzero(step == 1)
+            r1, c1 = np.nonzero(step == -1)  # row-major: each run's end after its start
+            self._runs = np.column_stack([r0, c0, c1]).astype(np.int64) if len(r0) else np.zeros((0, 3), np.int64)
+            assert np.array_equal(r0, r1)
+        return self._runs
+
 
 def cut_template(bgr: np.ndarray, uv, radius: float, frame: int) -> Template | None:
     """The patch around raw pixel ``uv`` (x, y) of a marker of ``radius`` px, or None
@@ -77,7 +104,8 @@ def cut_template(bgr: np.ndarray, uv, radius: float, frame: int) -> Template | N
 
 
 def find_template(bgr: np.ndarray, tpl: Template, guess, search: int,
-                  refine_above: float = 0.0, search_y: int | None = None) -> tuple[np.ndarray, float] | None:
+                  refine_above: float = 0.0, search_y: int | None = None,
+                  floor: float | None = None) -> tuple[np.ndarray, float] | None:
     """Best match of ``tpl`` within ``search`` px (``search_y`` vertically, default the
     same) of raw pixel ``guess`` (x, y): the marker centre (2,) px, sub-pixel, and a
     score (-1..1, 1 = the same look); None when the region leaves the image.
@@ -88,7 +116,8 @@ def find_template(bgr: np.ndarray, tpl: Template, guess, search: int,
     version of the same shading ramp: it correlates at 0.95 but has a third of the spread.
     A change of light scales both patches alike and keeps the spread ratio. Matches
     scoring under ``refine_above`` are not refined below a pixel (their callers reject
-    them; the refinement is the dear part)."""
+    them; the refinement is the dear part). ``floor``: a search whose best score is
+    certainly under it (:func:`_below`) gives None at once, as one leaving the image."""
     h = tpl.patch.shape[0] // 2
     gx, gy = int(round(float(guess[0]))), int(round(float(guess[1])))
     H, W = bgr.shape[:2]
@@ -100,8 +129,10 @@ def find_template(bgr: np.ndarray, tpl: Template, guess, search: int,
     # Grey: the shading is what tells the ball from a look-alike of its colour, and the
     # masked correlation costs a third of the colour one.
     a = tpl.grey
-    res = cv2.matchTemplate(cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2GRAY), a, cv2.TM_CCOEFF_NORMED,
-                            mask=tpl.mask)
+    grey = cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2GRAY)
+    if floor is not None and _below(grey, a, tpl.runs, tpl.spread, floor - _SLACK, _FLAT):
+        return None
+    res = cv2.matchTemplate(grey, a, cv2.TM_CCOEFF_NORMED, mask=tpl.mask)
     _, score, _, (bx, by) = cv2.minMaxLoc(res)
     if not math.isfinite(score):
         return None
@@ -122,6 +153,81 @@ def find_template(bgr: np.ndarray, tpl: Template, guess, search: int,
             dx, dy = fine
     uv = np.array([ox + dx + h + tpl.offset[0], oy + dy + h + tpl.offset[1]])
     return uv, float(score)
+
+
+@kernel
+def _below(grey: np.ndarray, tpl: np.ndarray, runs: np.ndarray, spread: float, cut: float,
+           flat: float) -> bool:  # pragma: no cover (compiled)
+    """Whether :func:`find_template`'s score is certainly under ``cut`` everywhere in
+    ``grey`` (Hr, Wr) uint8 for the (n, n) uint8 template ``tpl`` over its mask's ``runs``
+    (:attr:`Template.runs`), of brightness spread ``spread``; False where it cannot say.
+
+    The score at the correlation's best place is its masked correlation c times the
+    spreads' agreement a there, and c <= 1: so it is at most the largest c a over all
+    places. Computed from integer sums (exact) of the
+    masked pixels I, I^2 and T I: c = (N S_TI - S_T S_I) / sqrt((N S_TT - S_T^2)
+    (N S_II - S_I^2)), the place's spread sqrt(N S_II - S_I^2) / N. A patch flatter than
+    ``flat`` of its energy S_II, or a flat template, is beyond what the bound speaks for
+    (OpenCV's float32 variance cancels there): False."""
+    n = tpl.shape[0]
+    H, W = grey.shape
+    ny, nx = H - n + 1, W - n + 1
+    N, st, stt = 0, 0, 0
+    for k in range(runs.shape[0]):
+        r = runs[k, 0]
+        for x in range(runs[k, 1], runs[k, 2]):
+            v = np.int64(tpl[r, x])
+            N += 1
+            st += v
+            stt += v * v
+    nvt = N * stt - st * st
+    if N == 0 or nvt <= flat * N * stt:
+        return False
+    # Row prefix sums of I and I^2 (a run's sums at any place in two look-ups); the
+    # correlation of a whole row of places at once (a loop over places vectorises).
+    g = np.empty((H, W), np.int64)
+    p1 = np.zeros((H, W + 1), np.int64)
+    p2 = np.zeros((H, W + 1), np.int64)
+    for y in range(H):
+        for x in range(W):
+            v = np.int64(grey[y, x])
+            g[y, x] = v
+            p1[y, x + 1] = p1[y, x] + v
+            p2[y, x + 1] = p2[y, x] + v * v
+    si = np.empty(nx, np.int64)
+    sii = np.empty(nx, np.int64)
+    sti = np.empty(nx, np.int64)
+    for py in range(ny):
+        si[:] = 0
+        sii[:] = 0
+        sti[:] = 0
+        for k in range(runs.shape[0]):
+            r, a, b = runs[k, 0], runs[k, 1], runs[k, 2]
+            q1, q2, row = p1[py + r], p2[py + r], g[py + r]
+            for px in range(nx):
+                si[px] += q1[px + b] - q1[px + a]
+                sii[px] += q2[px + b] - q2[px + a]
+            for x in range(a, b):
+                t = np.int64(tpl[r, x])
+                seg = row[x:x + nx]
+                for px in range(nx):
+                    sti[px] += t * seg[px]
+        for px in range(nx):
+            nvi = N * sii[px] - si[px] * si[px]
+            if nvi <= flat * N * sii[px]:
+                return False
+            s_img = np.sqrt(np.float64(nvi)) / N
+            agree = min(spread, s_img) / max(spread, s_img, 1e-6)
+            c = (N * sti[px] - st * si[px]) / np.sqrt(np.float64(nvt) * np.float64(nvi))
+            if c * agree >= cut:
+                return False
+    return True
+
+
+def warm_up() -> None:
+    """Compile, or load from the cache, the bound with the array types find_template passes."""
+    g = np.arange(49, dtype=np.uint8).reshape(7, 7)
+    _below(g, g[:5, :5].copy(), np.array([[0, 0, 5]], np.int64), 1.0, 0.5, _FLAT)
 
 
 def _align(tpl: Template, bgr: np.ndarray, ox: int, oy: int,

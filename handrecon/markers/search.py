@@ -19,9 +19,10 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from handrecon.core.jit import kernel
 from handrecon.markers.colors import ColorModel
-from handrecon.markers.segment import (blob_stats, channel_luts, forward_neighbour_filter, gate_bits, ring_fraction,
-                                       skin_mask)
+from handrecon.markers.segment import (blob_stats, channel_luts, fns_bits, forward_neighbour_filter, gate_bits,
+                                       ring_fraction, skin_mask, words_per_row)
 
 MAX_CANDIDATES = 9  # per marker and region: more are look-alikes the labelling drops anyway
 _COARSE_MIN_AREA = 140 * 140  # px: smaller boxes are searched at full resolution at once
@@ -96,20 +97,24 @@ def find_candidates(bgr: np.ndarray, model: ColorModel, names: list[str], lut: n
         return out
     all_names = model.all_names()
     hsv = cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)
-    bits = gate_bits(hsv, lut)
-    want = 0
-    for n in names:
-        want |= 1 << all_names.index(n)
-    bits &= np.uint8(want)
     k = kernel_size
     # The opening below keeps only pixels covered by a whole k x k disc of accepted pixels,
     # and every pixel of such a disc lies on a forward run of extent >= 2: for L <= 2 the
     # neighbour search would remove nothing the opening keeps (exactly), so skip it.
-    clean = forward_neighbour_filter(bits, min_extent) if min_extent > 2 else bits
+    L = min_extent if min_extent > 2 else 0
+    if len(names) == 1:  # a lost marker's search: its one plane in one compiled pass
+        masks = [_plane_mask(hsv, lut, all_names.index(names[0]), L)]
+    else:
+        bits = gate_bits(hsv, lut)
+        want = 0
+        for n in names:
+            want |= 1 << all_names.index(n)
+        bits &= np.uint8(want)
+        clean = forward_neighbour_filter(bits, L) if L else bits
+        masks = [cv2.compare(clean & np.uint8(1 << all_names.index(n)), 0, cv2.CMP_GT) for n in names]
     out: dict[str, list[Candidate]] = {}
     kernel = _KERNELS[k]
-    for n in names:
-        mask = cv2.compare(clean & np.uint8(1 << all_names.index(n)), 0, cv2.CMP_GT)
+    for n, mask in zip(names, masks):
         # Opening cuts thin look-alikes (stripes, cables) that touch a marker and would
         # make its blob elongated; marker discs are many times wider than the kernel.
         mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, kernel)
@@ -140,8 +145,11 @@ def _colour_patches(bgr: np.ndarray, model: ColorModel, names: list[str], lut: n
     want = 0
     for n in names:
         want |= 1 << all_names.index(n)
-    g = gate_bits(cv2.cvtColor(small, cv2.COLOR_BGR2HSV), lut)
-    m = cv2.compare(g & np.uint8(want), 0, cv2.CMP_GT)
+    hsv = cv2.cvtColor(small, cv2.COLOR_BGR2HSV)
+    if len(names) == 1:
+        m = _plane_mask(hsv, lut, all_names.index(names[0]), 0)
+    else:
+        m = cv2.compare(gate_bits(hsv, lut) & np.uint8(want), 0, cv2.CMP_GT)
     m = cv2.dilate(m, _KERNELS[3])
     n, _, stats, _ = blob_stats(m)
     boxes = []
@@ -168,6 +176,52 @@ def _colour_patches(bgr: np.ndarray, model: ColorModel, names: list[str], lut: n
     if len(boxes) > _COARSE_MAX_BOXES:
         return None
     return [(x0, y0, x1 - x0, y1 - y0) for x0, y0, x1, y1 in boxes]
+
+
+def _plane_mask(hsv: np.ndarray, lut: np.ndarray, bit: int, L: int) -> np.ndarray:
+    """(H, W) uint8 0/255: the pixels of an (H, W, 3) HSV image that marker ``bit``'s gate
+    passes (``lut``: :func:`segment.channel_luts`), kept by the forward neighbour search
+    of extent ``L`` (0: none). What ``gate_bits``, the search and ``compare`` give for the
+    one plane, as one kernel (on a search patch those calls cost their overhead)."""
+    h, w = hsv.shape[:2]
+    out = np.empty((h, w), np.uint8)
+    if h and w:
+        _plane_kernel(np.ascontiguousarray(hsv), np.ascontiguousarray(lut.reshape(256, 3)), bit, L,
+                      words_per_row(w, L), out)
+    return out
+
+
+@kernel
+def _plane_kernel(hsv: np.ndarray, lut: np.ndarray, bit: int, L: int, nw: int,
+                  out: np.ndarray) -> None:  # pragma: no cover (compiled)
+    """out = 255 where bit ``bit`` of the three channels' LUT entries (256, 3) is set in
+    all three, after :func:`segment.fns_bits` of extent L on the rows packed nw words
+    each (L > 0), else 0."""
+    h, w = out.shape
+    b = np.uint8(1 << bit)
+    if L == 0:
+        for y in range(h):
+            for x in range(w):
+                on = lut[hsv[y, x, 0], 0] & lut[hsv[y, x, 1], 1] & lut[hsv[y, x, 2], 2] & b
+                out[y, x] = 255 if on else 0
+        return
+    A = np.zeros(h * nw, np.uint64)
+    for y in range(h):
+        for x in range(w):
+            if lut[hsv[y, x, 0], 0] & lut[hsv[y, x, 1], 1] & lut[hsv[y, x, 2], 2] & b:
+                A[y * nw + x // 64] |= np.uint64(1) << np.uint64(x % 64)
+    kept = fns_bits(A, h, L)
+    for y in range(h):
+        for x in range(w):
+            out[y, x] = 255 if (kept[y * nw + x // 64] >> np.uint64(x % 64)) & np.uint64(1) else 0
+
+
+def warm_up() -> None:
+    """Compile, or load from the cache, the one-plane gate with the types the search passes."""
+    hsv = np.zeros((4, 4, 3), np.uint8)
+    lut = np.zeros((256, 1, 3), np.uint8)
+    for L in (0, 3):
+        _plane_mask(hsv, lut, 0, L)
 
 
 def _every(bgr: np.ndarray, step: int) -> np.ndarray:

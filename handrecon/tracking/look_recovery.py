@@ -76,7 +76,8 @@ def find_on_row(track: MarkerTrack, v: int, blob: Blob, images, rect: Rectifier,
                 cut_template(images[v], blob.uv, vv_radius, frame)):
         if tpl is None:
             continue
-        found = find_template(img, tpl, guess, search, MIN_LOOK_SCORE, search_y=int(cfg.row_tol) + 2)
+        found = find_template(img, tpl, guess, search, MIN_LOOK_SCORE, search_y=int(cfg.row_tol) + 2,
+                              floor=MIN_LOOK_SCORE)
         if found is not None and found[1] >= MIN_LOOK_SCORE:
             break
     if found is None or found[1] < MIN_LOOK_SCORE:
@@ -106,7 +107,7 @@ def find_near_prediction(track: MarkerTrack, v: int, image: np.ndarray, guess: n
     # fouled in both views for a frame or three has moved little from its prediction).
     search = int(min(max(3.0, rect.focal * 0.5 * cfg.motion_gate(track.since + 1) / max(depth, 1.0)),
                      2.0 * vm.radius)) + 1
-    found = find_template(image, tpl, guess, search, MIN_LOOK_SCORE)
+    found = find_template(image, tpl, guess, search, MIN_LOOK_SCORE, floor=MIN_LOOK_SCORE)
     if found is None or found[1] < MIN_LOOK_SCORE:
         return None
     uv = found[0]
@@ -123,5 +124,5 @@ def looks_like(track: MarkerTrack, v: int, image: np.ndarray, uv: np.ndarray, fr
         return None
     # Only the score is asked for: no sub-pixel refinement of the place (it leaves the
     # score as it is, and costs more than the match).
-    found = find_template(image, tpl, uv, 3, math.inf)
+    found = find_template(image, tpl, uv, 3, math.inf, floor=MIN_LOOK_SCORE)
     return found is not None and found[1] >= MIN_LOOK_SCORE

@@ -33,8 +33,8 @@ from handrecon.hand.reach import HandReach
 from handrecon.markers.colors import ColorModel, MarkerColor
 from handrecon.markers.detect import Blob, Detector, ViewMarker, Window
 from handrecon.markers.layout import choose_layout, plausible, reference_radius, seeds_of, unary_cost
-from handrecon.markers.look import cut_template
-from handrecon.markers.search import MAX_CANDIDATES, Candidate, find_candidates
+from handrecon.markers.look import cut_template, warm_up as _warm_look
+from handrecon.markers.search import MAX_CANDIDATES, Candidate, find_candidates, warm_up as _warm_search
 from handrecon.markers.segment import channel_luts, hsv_boxes
 from handrecon.stereo.pairing import pair_candidates, pair_groups
 from handrecon.stereo.reproject import warm_up as triangulation_warm_up
@@ -801,3 +801,5 @@ def warm_up() -> None:
     _warm_projection()
     sync_warm_up()  # the time alignment's kernels (handrecon.stereo.time_align)
     triangulation_warm_up()  # the pairing's (handrecon.stereo.reproject)
+    _warm_look()  # the look search's bound (handrecon.markers.look)
+    _warm_search()  # the search's one-plane gate (handrecon.markers.search)
