@@ -12,9 +12,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from handrecon.core.jit import kernel
 from handrecon.core.numeric import median_point
 from handrecon.markers.detect import Blob, clip_box
+from handrecon.markers.look import warm_up as look_warm_up
 from handrecon.markers.search import Candidate
+from handrecon.markers.search import warm_up as marker_search_warm_up
 from handrecon.stereo.rectify import Rectifier
 from handrecon.tracking.projection import RawProjector
 from handrecon.tracking.state import MarkerTrack, TrackerConfig
@@ -68,15 +71,41 @@ def project_region(points: np.ndarray, rect: Rectifier | RawProjector, size: tup
     the edge); None for a view where nothing projects inside the image."""
     H, W = size
     out = []
+    ext = np.empty(4)
     for uv in rect.project(points):
-        uv = uv[np.isfinite(uv).all(axis=1)]
-        if len(uv) == 0:
+        if not _extent(uv, ext):
             out.append(None)
             continue
-        x0, y0, x1, y1 = clip_box(uv[:, 0].min() - pad_px, uv[:, 1].min() - pad_px,
-                                  uv[:, 0].max() + pad_px + 1, uv[:, 1].max() + pad_px + 1, W, H)
+        lo_x, lo_y, hi_x, hi_y = ext.tolist()
+        x0, y0, x1, y1 = clip_box(lo_x - pad_px, lo_y - pad_px, hi_x + pad_px + 1, hi_y + pad_px + 1, W, H)
         out.append((x0, y0, x1 - x0, y1 - y0) if x1 - x0 >= 4 and y1 - y0 >= 4 else None)
     return out[0], out[1]
+
+
+@kernel
+def _extent(uv: np.ndarray, out: np.ndarray) -> bool:  # pragma: no cover (compiled)
+    """The least and largest x and y of the finite rows of ``uv`` (N, 2) px into ``out``
+    (4,); False when no row is finite (the numpy calls it replaces cost ~20 us a view)."""
+    any_ = False
+    for i in range(uv.shape[0]):
+        x, y = uv[i, 0], uv[i, 1]
+        if not (np.isfinite(x) and np.isfinite(y)):
+            continue
+        if not any_:
+            out[0], out[1], out[2], out[3] = x, y, x, y
+            any_ = True
+        else:
+            out[0], out[1], out[2], out[3] = min(out[0], x), min(out[1], y), max(out[2], x), max(out[3], y)
+    return any_
+
+
+def warm_up() -> None:
+    """Compile, or load from the cache, the kernels of a search beyond the windows: the
+    region's extent, the one-plane gate (:mod:`handrecon.markers.search`) and the look's
+    bound (:mod:`handrecon.markers.look`), with the array types they get."""
+    _extent(np.zeros((1, 2)), np.empty(4))
+    marker_search_warm_up()
+    look_warm_up()
 
 
 def rectified(cands: list[Candidate], rect_fn) -> np.ndarray:

@@ -33,8 +33,8 @@ from handrecon.hand.reach import HandReach
 from handrecon.markers.colors import ColorModel, MarkerColor
 from handrecon.markers.detect import Blob, Detector, ViewMarker, Window
 from handrecon.markers.layout import choose_layout, plausible, reference_radius, seeds_of, unary_cost
-from handrecon.markers.look import cut_template, warm_up as _warm_look
-from handrecon.markers.search import MAX_CANDIDATES, Candidate, find_candidates, warm_up as _warm_search
+from handrecon.markers.look import cut_template
+from handrecon.markers.search import MAX_CANDIDATES, Candidate, find_candidates
 from handrecon.markers.segment import channel_luts, hsv_boxes
 from handrecon.stereo.pairing import pair_candidates, pair_groups
 from handrecon.stereo.reproject import warm_up as triangulation_warm_up
@@ -45,7 +45,7 @@ from handrecon.tracking.label import (Scene, best_pair, dist, hand_excess, size_
                                       window_candidates)
 from handrecon.tracking.look_recovery import find_by_look, find_near_prediction, find_on_row, looks_like
 from handrecon.tracking.projection import RawProjector, warm_up as _warm_projection
-from handrecon.tracking.search import as_blob, project_region, rectified, region_points, row_bands
+from handrecon.tracking.search import as_blob, project_region, rectified, region_points, row_bands, warm_up as _warm_search
 from handrecon.tracking.shading_search import ball_by_shading
 from handrecon.tracking.state import (MarkerTrack, StereoMarker, TrackerConfig, ViewReport, camera_distances,
                                       damped, view_report)
@@ -327,9 +327,7 @@ class StereoTracker:
                 continue  # not the size it had: something else of its colour
             if best is None or d < best[0]:
                 best = (d, v, b, X)
-        if best is not None:
-            return ("one", best[1], best[2], best[3])
-        return None
+        return None if best is None else ("one", *best[1:])
 
     def _judge_one(self, t: MarkerTrack, bl: Blob, br: Blob, scene: Scene, source: str) -> tuple | None:
         """Pair one left and one right blob of marker ``t`` and judge it: a decision, or
@@ -388,16 +386,18 @@ class StereoTracker:
                     if d is not None:
                         out[n] = d
                 continue
-            rr, extra = self._to_left_time(n, rectified(cr, self.rect.right))
-            pairs = pair_candidates(rectified(cl, self.rect.left), rr, self.Q, self.R1, self.cfg.row_tol + 1.5,
-                                    self.sign, extra)
             L, R = [as_blob(c) for c in cl], [as_blob(c) for c in cr]
+            pairs = []
+            if cl and cr:  # (a view without candidates pairs nothing)
+                rr, extra = self._to_left_time(n, rectified(cr, self.rect.right))
+                pairs = pair_candidates(rectified(cl, self.rect.left), rr, self.Q, self.R1, self.cfg.row_tol + 1.5,
+                                        self.sign, extra)
             pen = None
-            alone = cl
+            alone = L
             if not t.seen and n in self.seeds and held:
                 radii = self._seed_costs(n, cl, held)
                 pairs = [p for p in pairs if radii[p.li] <= self.cfg.seed_radii]
-                alone = [c for c, r in zip(cl, radii) if r <= self.cfg.seed_radii]
+                alone = [b for b, r in zip(L, radii) if r <= self.cfg.seed_radii]
                 pen = ([0.5 * r for r in radii], [0.0] * len(cr))
             best = best_pair(t, pairs, L, R, scene, self.cfg, pen)
             if best is not None:
@@ -405,7 +405,7 @@ class StereoTracker:
                 found[n] = (cl[p.li], cr[p.ri])
                 scene.others[n] = p.xyz
             elif others:
-                d = self._one_view_by_look(t, alone, cr, images, scene, others)
+                d = self._one_view_by_look(t, alone, R, images, scene, others)
                 if d is not None and pen is not None and self._seed_costs(n, [d[1]], held)[0] > self.cfg.seed_radii:
                     d = None  # its left view is not where the start pose's layout puts it
                 if d is None and pen is not None:
@@ -416,16 +416,15 @@ class StereoTracker:
             out.update(self._measure_found(found, images, scene))
         return out
 
-    def _one_view_by_look(self, t: MarkerTrack, cl: list[Candidate], cr: list[Candidate], images, scene: Scene,
+    def _one_view_by_look(self, t: MarkerTrack, bl: list[Blob], br: list[Blob], images, scene: Scene,
                           others: list[np.ndarray]) -> tuple | None:
         """A marker a search found in one view only (inside an object of its colour in the
         other, where no blob search can take it out): its look from the view that has it,
         on its epipolar row in the other, over the depths the held markers allow (the
         hand's depth +- its span)."""
         depth = median(float((p @ self.R1.T)[2]) for p in others)
-        for v, cands in ((0, cl), (1, cr)):
-            for c in cands[:3]:
-                b = as_blob(c)
+        for v, blobs in ((0, bl), (1, br)):
+            for b in blobs[:3]:
                 if looks_like(t, v, images[v], b.uv, self.frame) is False:
                     continue  # a piece of something of its colour, not the ball
                 hit = find_on_row(t, v, b, images, self.rect, depth, 0.5 * self.cfg.hand_span_mm, self.cfg,
@@ -801,5 +800,4 @@ def warm_up() -> None:
     _warm_projection()
     sync_warm_up()  # the time alignment's kernels (handrecon.stereo.time_align)
     triangulation_warm_up()  # the pairing's (handrecon.stereo.reproject)
-    _warm_look()  # the look search's bound (handrecon.markers.look)
-    _warm_search()  # the search's one-plane gate (handrecon.markers.search)
+    _warm_search()  # the search's and the look's kernels (handrecon.tracking.search)
