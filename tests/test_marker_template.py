@@ -106,3 +106,23 @@ def test_a_flat_patch_is_left_to_the_exact_search() -> None:
     tpl = cut_template(img, (50.3, 60.6), 12.0, frame=0)
     flat = np.full((40, 40), 90, np.uint8)  # the background: no variance at any place
     assert not _below(flat, tpl.grey, tpl.runs, tpl.spread, 0.75, _FLAT)
+
+
+def test_the_mask_is_the_disc_and_its_runs_its_set_pixels() -> None:
+    """The compiled mask against the numpy disc it replaced, over random sub-pixel centres
+    and radii; its runs against the mask's set pixels."""
+    rng = np.random.default_rng(11)
+    img = np.zeros((80, 80, 3), np.uint8)
+    for _ in range(200):
+        r = float(rng.uniform(4.0, 20.0))
+        uv = rng.uniform(30.0, 50.0, 2)
+        tpl = cut_template(img, uv, r, 0)
+        h = tpl.patch.shape[0] // 2
+        yy, xx = np.mgrid[-h:h + 1, -h:h + 1]
+        inside = (xx - tpl.offset[0]) ** 2 + (yy - tpl.offset[1]) ** 2 <= (0.85 * r) ** 2
+        assert np.array_equal(tpl.mask, np.where(inside, 255, 0).astype(np.uint8))
+        again = np.zeros_like(inside)
+        for row, a, b in tpl.runs:
+            assert not again[row, a:b].any()
+            again[row, a:b] = True
+        assert np.array_equal(again, inside)

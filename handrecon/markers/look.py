@@ -56,10 +56,12 @@ class Template:
         """(2h+1, 2h+1) uint8, 255 inside the ball (made on first use, like ``grey``: most
         looks are cut every frame and never used)."""
         if self._mask is None:
-            h = self.patch.shape[0] // 2
-            yy, xx = np.mgrid[-h:h + 1, -h:h + 1]
-            inside = (xx - self.offset[0]) ** 2 + (yy - self.offset[1]) ** 2 <= (_MASK * self.radius) ** 2
-            self._mask = np.where(inside, 255, 0).astype(np.uint8)
+            n = self.patch.shape[0]
+            self._mask = np.empty((n, n), np.uint8)
+            runs = np.empty((n * ((n + 1) // 2), 3), np.int64)  # at most (n + 1) // 2 a row
+            k = _disc(n // 2, float(self.offset[0]), float(self.offset[1]), (_MASK * self.radius) ** 2,
+                      self._mask, runs)
+            self._runs = runs[:k]
         return self._mask
 
     @property
@@ -79,14 +81,36 @@ class Template:
     def runs(self) -> np.ndarray:
         """(K, 3) int64: the mask's runs of set pixels, (row, first column, end column)."""
         if self._runs is None:
-            on = np.zeros((self.mask.shape[0], self.mask.shape[1] + 2), np.int8)
-            on[:, 1:-1] = self.mask > 0
-            step = np.diff(on, axis=1)
-            r0, c0 = np.nonzero(step == 1)
-            r1, c1 = np.nonzero(step == -1)  # row-major: each run's end after its start
-            self._runs = np.column_stack([r0, c0, c1]).astype(np.int64) if len(r0) else np.zeros((0, 3), np.int64)
-            assert np.array_equal(r0, r1)
+            self.mask  # noqa: B018 (made with it)
         return self._runs
+
+
+@kernel
+def _disc(h: int, ox: float, oy: float, r2: float, mask: np.ndarray,
+          runs: np.ndarray) -> int:  # pragma: no cover (compiled)
+    """The ball's mask (2h+1, 2h+1): 255 where (x - ox)^2 + (y - oy)^2 <= r2 for pixel
+    offsets x, y in -h..h from the patch's centre, else 0; its runs of set pixels per row
+    into ``runs`` (row, first column, end column), their count returned."""
+    n = 2 * h + 1
+    k = 0
+    for j in range(n):
+        dy = np.float64(j - h) - oy
+        dy2 = dy * dy
+        start = -1
+        for i in range(n):
+            dx = np.float64(i - h) - ox
+            on = dx * dx + dy2 <= r2
+            mask[j, i] = 255 if on else 0
+            if on and start < 0:
+                start = i
+            elif not on and start >= 0:
+                runs[k, 0], runs[k, 1], runs[k, 2] = j, start, i
+                k += 1
+                start = -1
+        if start >= 0:
+            runs[k, 0], runs[k, 1], runs[k, 2] = j, start, n
+            k += 1
+    return k
 
 
 def cut_template(bgr: np.ndarray, uv, radius: float, frame: int) -> Template | None:
@@ -226,6 +250,7 @@ def _below(grey: np.ndarray, tpl: np.ndarray, runs: np.ndarray, spread: float, c
 
 def warm_up() -> None:
     """Compile, or load from the cache, the bound with the array types find_template passes."""
+    _disc(2, 0.1, -0.2, 3.0, np.empty((5, 5), np.uint8), np.empty((15, 3), np.int64))
     g = np.arange(49, dtype=np.uint8).reshape(7, 7)
     _below(g, g[:5, :5].copy(), np.array([[0, 0, 5]], np.int64), 1.0, 0.5, _FLAT)
 

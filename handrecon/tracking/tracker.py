@@ -272,12 +272,14 @@ class StereoTracker:
         if pred is None or t.state == "lost":
             return None
         blobs = [None if w is None else w.blob for w in ws]
+        err = [0.0 if b is None or b.merged or b.doubtful else size_error(t, v, b, pred, scene, self.cfg) or 0.0
+               for v, b in enumerate(blobs)]
         clean = [v for v in (0, 1) if blobs[v] is not None and not (blobs[v].merged or blobs[v].doubtful)
-                 and (size_error(t, v, blobs[v], pred, scene, self.cfg) or 0.0) <= 1.0]
+                 and err[v] <= 1.0]
         fouled = [v for v in (0, 1) if blobs[v] is not None and v not in clean and not blobs[v].doubtful]
         # Both clean yet refused as a pair: one of them is not the ball's centre (a stripe
         # or an object of its colour touching it); the better-sized view is the anchor.
-        clean.sort(key=lambda v: size_error(t, v, blobs[v], pred, scene, self.cfg) or 0.0)
+        clean.sort(key=lambda v: err[v])
         for v in clean:
             o = 1 - v
             # Not where the other view simply lost it (hidden there): no look to find.
@@ -358,10 +360,8 @@ class StereoTracker:
             reach = scene.hand.region_points(n) if scene.hand is not None else None
             pts = region_points(t, reach, others, self.cfg)
             r_px = max(t.views[0].radius, t.views[1].radius, 6.0)
-            if pts is None:
-                boxes = ((0, 0, W, H), (0, 0, W, H))
-            else:
-                boxes = project_region(pts, self.projector, self._size, 2.0 * r_px + 4)
+            boxes = ((0, 0, W, H),) * 2 if pts is None else project_region(pts, self.projector, self._size,
+                                                                          2.0 * r_px + 4)
             if boxes[0] is None or boxes[1] is None:
                 continue
             rr = self._radius_range(t, held)
