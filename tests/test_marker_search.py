@@ -72,7 +72,7 @@ def test_a_marker_touched_by_a_stripe_of_its_colour_is_a_candidate_at_its_visibl
 def test_one_plane_gate_is_the_lut_gate_search_and_compare(L: int) -> None:
     """The compiled one-plane mask is what gate_bits, forward_neighbour_filter and
     cv2.compare give for that plane, on random colour images of odd sizes."""
-    from handrecon.markers.search import _plane_mask
+    from handrecon.markers.search import plane_mask
     from handrecon.markers.segment import forward_neighbour_filter, gate_bits
 
     rng = np.random.default_rng(L)
@@ -85,4 +85,4 @@ def test_one_plane_gate_is_the_lut_gate_search_and_compare(L: int) -> None:
         for bit in (0, 3, 7):
             bits = gate_bits(hsv, lut) & np.uint8(1 << bit)
             ref = cv2.compare(forward_neighbour_filter(bits, L) if L else bits, 0, cv2.CMP_GT)
-            assert np.array_equal(_plane_mask(hsv, lut, bit, L), ref)
+            assert np.array_equal(plane_mask(hsv, lut, bit, L), ref)

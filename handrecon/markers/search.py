@@ -103,7 +103,7 @@ def find_candidates(bgr: np.ndarray, model: ColorModel, names: list[str], lut: n
     # neighbour search would remove nothing the opening keeps (exactly), so skip it.
     L = min_extent if min_extent > 2 else 0
     if len(names) == 1:  # a lost marker's search: its one plane in one compiled pass
-        masks = [_plane_mask(hsv, lut, all_names.index(names[0]), L)]
+        masks = [plane_mask(hsv, lut, all_names.index(names[0]), L)]
     else:
         bits = gate_bits(hsv, lut)
         want = 0
@@ -147,7 +147,7 @@ def _colour_patches(bgr: np.ndarray, model: ColorModel, names: list[str], lut: n
         want |= 1 << all_names.index(n)
     hsv = cv2.cvtColor(small, cv2.COLOR_BGR2HSV)
     if len(names) == 1:
-        m = _plane_mask(hsv, lut, all_names.index(names[0]), 0)
+        m = plane_mask(hsv, lut, all_names.index(names[0]), 0)
     else:
         m = cv2.compare(gate_bits(hsv, lut) & np.uint8(want), 0, cv2.CMP_GT)
     m = cv2.dilate(m, _KERNELS[3])
@@ -178,7 +178,7 @@ def _colour_patches(bgr: np.ndarray, model: ColorModel, names: list[str], lut: n
     return [(x0, y0, x1 - x0, y1 - y0) for x0, y0, x1, y1 in boxes]
 
 
-def _plane_mask(hsv: np.ndarray, lut: np.ndarray, bit: int, L: int) -> np.ndarray:
+def plane_mask(hsv: np.ndarray, lut: np.ndarray, bit: int, L: int) -> np.ndarray:
     """(H, W) uint8 0/255: the pixels of an (H, W, 3) HSV image that marker ``bit``'s gate
     passes (``lut``: :func:`segment.channel_luts`), kept by the forward neighbour search
     of extent ``L`` (0: none). What ``gate_bits``, the search and ``compare`` give for the
@@ -221,7 +221,7 @@ def warm_up() -> None:
     hsv = np.zeros((4, 4, 3), np.uint8)
     lut = np.zeros((256, 1, 3), np.uint8)
     for L in (0, 3):
-        _plane_mask(hsv, lut, 0, L)
+        plane_mask(hsv, lut, 0, L)
 
 
 def _every(bgr: np.ndarray, step: int) -> np.ndarray:

@@ -16,7 +16,7 @@ import numpy as np
 
 from handrecon.markers.detect import Blob, clip_box
 from handrecon.markers.look import cut_template, find_template
-from handrecon.markers.segment import gate_bits
+from handrecon.markers.search import plane_mask
 from handrecon.stereo.rectify import Rectifier
 from handrecon.tracking.state import MarkerTrack, TrackerConfig
 
@@ -64,7 +64,7 @@ def find_on_row(track: MarkerTrack, v: int, blob: Blob, images, rect: Rectifier,
     x0, y0, x1, y1 = clip_box(guess[0] - half, guess[1] - half, guess[0] + half + 1, guess[1] + half + 1, W, H)
     if x1 - x0 < 4 or y1 - y0 < 4:
         return None
-    near = gate_bits(cv2.cvtColor(img[y0:y1, x0:x1], cv2.COLOR_BGR2HSV), lut) & np.uint8(1 << vo.bit)
+    near = plane_mask(cv2.cvtColor(img[y0:y1, x0:x1], cv2.COLOR_BGR2HSV), lut, vo.bit, 0)
     if cv2.countNonZero(near) < 0.5 * math.pi * (0.9 * r) ** 2:
         return None
     # Its own look in that view, from its last clean frame there; failing that, its look
