@@ -28,9 +28,11 @@ import numpy as np
 
 from handrecon.markers.blob_moments import saturation_sum, weighted_moments
 from handrecon.markers.circle_fit import fit_circle
-from handrecon.markers.limb import limb_centres
+from handrecon.markers.colors import MarkerColor
+from handrecon.markers.limb import limb_fit
 from handrecon.markers.look import Template
-from handrecon.markers.segment import blob_stats
+from handrecon.markers.segment import blob_stats, hsv_boxes
+from handrecon.markers.window_blobs import MAX_PICK, OI_COLS, OI_PICK, weight_lut, window_blobs
 from handrecon.markers.window_gate import GatedWindow, gate_windows
 
 Box = tuple[int, int, int, int]  # x0, y0, x1, y1 px, end exclusive
@@ -41,6 +43,7 @@ _WHOLE_FOR = 30
 # OpenCV's mean shift compares the squared integer shift with round(eps^2): eps 1 stops
 # once the window stays put.
 CAMSHIFT_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 10, 1.0)
+_LIMB_MIN_AREA = 20  # px: a blob smaller has too short a limb to fit (limb_centres' bound)
 
 
 @dataclass(slots=True)
@@ -111,19 +114,6 @@ class Blob:
 
 
 @dataclass(slots=True)
-class _Job:
-    """A window's limb refinement: the gated window, the blob (h, w) uint8 with its corner
-    at (bx, by) px in the window, the window's corner (x0, y0) raw px."""
-
-    g: GatedWindow
-    blob: np.ndarray
-    bx: int
-    by: int
-    x0: int
-    y0: int
-
-
-@dataclass(slots=True)
 class Window:
     """One marker's search in one view this frame: its box (x0, y0, x1, y1) raw px (None
     when empty), the predicted centre (x, y) raw px CAMSHIFT starts from, and the
@@ -134,7 +124,9 @@ class Window:
     start: tuple[float, float]
     blob: Blob | None = None
     others: list[Blob] = field(default_factory=list)
-    _job: _Job | None = None
+    # The blob's limb fit to come: (blobmask, tile, col, w, h, crop x0, y0, x1, y1 px in
+    # the window, area px, window corner x0, y0 raw px, start x, y raw px); see _take.
+    _job: tuple | None = None
 
 
 @dataclass
@@ -162,7 +154,30 @@ class Detector:
         self.cfg = config or DetectConfig()
         self._boxes = boxes  # name -> HSV boxes (segment.hsv_boxes)
         self._sat_lo = sat_lo  # name -> the colour model's saturation floor
-        self._wlut: dict[tuple[int, str], tuple[float, np.ndarray]] = {}
+        # The saturation weight tables (see _measure), per view and marker: the blob mean
+        # each was made for (NaN: none yet) and the (256,) uint8 table.
+        self._slot = {n: i for i, n in enumerate(boxes)}
+        self._lut_ref = np.full(2 * len(boxes), np.nan)
+        self._luts = np.zeros((2 * len(boxes), 256), np.uint8)
+
+    # ------------------------------------------------------------------ one frame
+
+    @staticmethod
+    def warm_up() -> None:
+        """Compile, or load from numba's cache, the detection pass' kernels (gate, window
+        blobs, limb fit) on a tiny scene with the array types tracking passes: a yellow
+        ball in each of two windows, in two views."""
+        bgr = np.full((48, 96, 3), (40, 60, 50), np.uint8)
+        for cx in (24, 72):
+            cv2.circle(bgr, (cx, 24), 9, (30, 200, 220), -1)
+        boxes = hsv_boxes(MarkerColor("w", [0.0] * 16, [2, 3], (100, 255), 40))
+        det = Detector({"a": boxes, "b": boxes}, {"a": 100.0, "b": 100.0})
+        views = []
+        for img in (bgr, bgr.copy()):
+            vms = [ViewMarker("a", 0, area=250.0), ViewMarker("b", 1, area=250.0)]
+            views.append((img, [Window(vms[0], (2, 2, 46, 46), (24.0, 24.0)),
+                                Window(vms[1], (50, 2, 94, 46), (72.0, 24.0))]))
+        det.run(views, 1)
 
     # ------------------------------------------------------------------ one frame
 
@@ -171,25 +186,24 @@ class Detector:
         windows). Fills each window's ``blob`` and ``others``."""
         L = self.cfg.min_extent
         gated = gate_windows([(bgr, self._gate_items(ws)) for bgr, ws in views], L)
-        for v, ((bgr, ws), gs) in enumerate(zip(views, gated)):
-            H, W = bgr.shape[:2]
-            for w, g in zip(ws, gs):
-                if g is not None:
-                    self._camshift(w, g, w.box[0], w.box[1], w.start, (H, W), frame, v)
+        self._measure([(w, g, w.start, v, bgr.shape) for v, ((bgr, ws), gs) in enumerate(zip(views, gated))
+                       for w, g in zip(ws, gs) if g is not None], frame)
         # A marker that ran out of its window (it moved further than predicted) is measured
         # again in a window widened about the colour on the edge, the same frame.
         cut = [[w for w, g in zip(ws, gs) if self._ran_out(w, g, bgr.shape)] for (bgr, ws), gs in zip(views, gated)]
         if any(cut):
             again = gate_windows([(bgr, self._gate_items(c)) for (bgr, _), c in zip(views, cut)], L)
+            jobs = []
             for v, ((bgr, _), c, gs) in enumerate(zip(views, cut, again)):
                 for w, g in zip(c, gs):
-                    if g is None:
-                        continue
-                    before = (w.blob, w.others, w._job)
-                    x0, y0, x1, y1 = w.box
-                    self._camshift(w, g, x0, y0, (0.5 * (x0 + x1), 0.5 * (y0 + y1)), bgr.shape[:2], frame, v)
-                    if before[0] is not None and (w.blob is None or w.blob.area <= before[0].area):
-                        w.blob, w.others, w._job = before
+                    if g is not None:
+                        x0, y0, x1, y1 = w.box
+                        jobs.append((w, g, (0.5 * (x0 + x1), 0.5 * (y0 + y1)), v, bgr.shape))
+            before = [(w.blob, w.others, w._job) for w, *_ in jobs]
+            self._measure(jobs, frame)
+            for (w, *_), b in zip(jobs, before):
+                if b[0] is not None and (w.blob is None or w.blob.area <= b[0].area):
+                    w.blob, w.others, w._job = b
         self._refine_on_limbs([w for _, ws in views for w in ws], frame)
 
     def _gate_items(self, ws: list[Window]) -> list[tuple[int, list, Box | None, int]]:
@@ -234,74 +248,130 @@ class Detector:
         w.box = nb
         return True
 
-    def _camshift(self, w: Window, g: GatedWindow, x0: int, y0: int, start: tuple[float, float],
-                  size: tuple[int, int], frame: int, view: int) -> None:
-        """CAMSHIFT from ``start`` (x, y) raw px, then the marker's blob and centre.
+    def _measure(self, jobs: list[tuple[Window, GatedWindow, tuple[float, float], int, tuple]],
+                 frame: int) -> None:
+        """CAMSHIFT from each job's start (x, y) raw px, then the marker's blob and centre
+        (jobs: window, its gated window, start, view, image shape; all of one gate call).
 
-        Its centroid weights each pixel by its saturation, ramping from the model's lower
-        bound to the blob's mean: edge pixels, part marker and part background, count in
-        proportion (a binary mask loses more of the shaded side than of the lit side). The
-        centre before the limb fit: last frame's limb centre moved with that centroid, else
-        the circle fit of a partly hidden disc, else the centroid.
+        ``cv2.CamShift`` per window (thesis 2.1.3.2.3), from a window of 1.6 radii + 1 px
+        about the start; the blob choice and the moments of all windows in one compiled
+        pass (:mod:`.window_blobs`), OpenCV answering the rare windows it returns for. The
+        centroid weights each pixel by its saturation, ramping from the model's lower bound
+        to the blob's mean: edge pixels, part marker and part background, count in
+        proportion (a binary mask loses more of the shaded side than of the lit side).
         """
-        vm = w.vm
-        w.blob, w.others, w._job = None, [], None
-        mask = g.mask
-        h, wd = mask.shape
-        px, py = start[0] - x0, start[1] - y0
-        rad = vm.radius
-        r = rad * 1.6 + 1
-        wx0, wy0 = max(int(px - r), 0), max(int(py - r), 0)
-        wx1, wy1 = min(int(px + r) + 2, wd), min(int(py + r) + 2, h)
-        if wx1 - wx0 < 1 or wy1 - wy0 < 1:
-            wx0, wy0, wx1, wy1 = 0, 0, wd, h
-        try:
-            _, win = cv2.CamShift(mask, (wx0, wy0, wx1 - wx0, wy1 - wy0), CAMSHIFT_CRITERIA)
-        except cv2.error:
+        if not jobs:
             return
-        cx, cy, cw, ch = win
-        if cw <= 0 or ch <= 0:
-            return
+        cfg, g0 = self.cfg, jobs[0][1]
+        iw, fw = [], []
+        for w, g, start, v, _ in jobs:
+            vm = w.vm
+            h, wd = g.mask.shape
+            px, py = start[0] - w.box[0], start[1] - w.box[1]
+            r = vm.radius * 1.6 + 1
+            wx0, wy0 = max(int(px - r), 0), max(int(py - r), 0)
+            wx1, wy1 = min(int(px + r) + 2, wd), min(int(py + r) + 2, h)
+            if wx1 - wx0 < 1 or wy1 - wy0 < 1:
+                wx0, wy0, wx1, wy1 = 0, 0, wd, h
+            try:
+                _, win = cv2.CamShift(g.mask, (wx0, wy0, wx1 - wx0, wy1 - wy0), CAMSHIFT_CRITERIA)
+            except cv2.error:
+                win = (0, 0, 0, 0)
+            iw.append((g.mcol, int(g.opened), g.col, wd, h, 2 * self._slot[vm.name] + v, *win))
+            fw.append((px, py, max(cfg.min_pixels, cfg.min_area_fraction * vm.area), vm.area,
+                       float(self._sat_lo[vm.name])))
+        n = len(jobs)
+        th, tw = g0.tile.shape[:2]
+        blobmask = np.zeros((th, tw), np.uint8)
+        oi = np.empty((n, OI_COLS), np.int64)
+        of = np.zeros((n, 3 * MAX_PICK))
+        lut0 = np.empty((n, 256), np.uint8)
+        iw_a, fw_a = np.array(iw, np.int64), np.array(fw, np.float64)
+        hsv = g0.hsv_tile.reshape(th, 3 * tw)
+        i = 0
+        while i < n:
+            i = window_blobs(g0.planes, hsv, iw_a, fw_a, self._lut_ref, self._luts, i, blobmask, oi, of, lut0)
+            if i < n:
+                self._measure_tied(jobs[i], iw[i], fw[i], blobmask, oi[i], of[i], lut0[i])
+                i += 1
+        for (w, g, _, _, shape), ri, rf, o, f, lut in zip(jobs, iw, fw, oi.tolist(), of.tolist(), lut0):
+            self._take(w, g, shape, ri, rf, o, f, lut, blobmask, frame)
+
+    def _measure_tied(self, job: tuple, iw: tuple, fw: tuple, blobmask: np.ndarray, o: np.ndarray,
+                      f: np.ndarray, lut0: np.ndarray) -> None:
+        """window_blobs' step for one window whose candidates tie on their sort key, by
+        OpenCV's labelling (whose order breaks the tie): o, f, lut0 its rows, filled."""
+        w, g = job[0], job[1]
+        _, _, a, wd, h, slot, cx, cy, cw, ch = iw
         cx0, cy0 = max(cx - 2, 0), max(cy - 2, 0)
         cx1, cy1 = min(cx + cw + 2, wd), min(cy + ch + 2, h)
-        picked = self._pick_blobs(vm, g.clean[cy0:cy1, cx0:cx1], (px - cx0, py - cy0))
-        if not picked:
-            return
+        picked = self._pick_blobs(w.vm, g.clean[cy0:cy1, cx0:cx1], (fw[0] - cx0, fw[1] - cy0))
         sat = g.hsv[cy0:cy1, cx0:cx1, 1]
-        window = (x0 + cx, y0 + cy, cw, ch)
-        H_img, W_img = size
-        for k, (sel8, (bx, by, bw, bh, area)) in enumerate(picked):
-            area = float(area)
-            lut = self._weight_lut(view, vm.name, saturation_sum(sel8, sat) / area)
-            m00, m10, m01 = weighted_moments(sel8, sat, lut)
+        o[:] = 0
+        o[:OI_PICK] = (len(picked), cx0, cy0, cx1, cy1)
+        for k, (sel8, stats) in enumerate(picked):
+            o[OI_PICK + 5 * k:OI_PICK + 5 * k + 5] = stats
+            ref = saturation_sum(sel8, sat) / float(stats[4])
+            r0 = self._lut_ref[slot]
+            if not (r0 == r0 and abs(r0 - ref) < 4):
+                weight_lut(fw[4], ref, self._luts[slot])
+                self._lut_ref[slot] = ref
+            f[3 * k:3 * k + 3] = weighted_moments(sel8, sat, self._luts[slot])
+            if k == 0:
+                lut0[:] = self._luts[slot]
+                blobmask[cy0:cy1, a + cx0:a + cx1][sel8 > 0] = 255
+
+    def _take(self, w: Window, g: GatedWindow, shape: tuple, iw: tuple, fw: tuple, o: list, f: list,
+              lut: np.ndarray, blobmask: np.ndarray, frame: int) -> None:
+        """The window's blobs from the compiled pass' rows o (ints) and f (moments): the
+        marker's, judged merged or not, its centre before the limb fit (last frame's limb
+        centre moved with the centroid, else the circle fit of a partly hidden disc, else
+        the centroid), and the others (their centroids). A blob left to the limb fit gets
+        its ``uv`` there."""
+        w.blob, w.others, w._job = None, [], None
+        if o[0] == 0:
+            return
+        vm = w.vm
+        x0, y0 = w.box[0], w.box[1]
+        col, wd, h = iw[2], iw[3], iw[4]
+        cx0, cy0, cx1, cy1 = o[1:5]
+        window = (x0 + iw[6], y0 + iw[7], iw[8], iw[9])
+        ox, oy = x0 + cx0, y0 + cy0
+        for k in range(o[0]):
+            m00 = f[3 * k]
             if m00 <= 0:
                 continue
-            ox, oy = x0 + cx0, y0 + cy0
-            cen = (ox + m10 / m00, oy + m01 / m00)
+            q = OI_PICK + 5 * k
+            area = float(o[q + 4])
+            cen = (ox + f[3 * k + 1] / m00, oy + f[3 * k + 2] / m00)
             if k > 0:  # an alternative: its centroid is enough to judge it by
                 w.others.append(Blob(np.array(cen), cen, area, math.sqrt(area / math.pi), window))
                 continue
-            bx, by = bx + cx0, by + cy0  # in window coordinates
+            bx, by, bw, bh = o[q] + cx0, o[q + 1] + cy0, o[q + 2], o[q + 3]  # in window coordinates
+            H_img, W_img = shape[:2]
             at_edge = ((bx == 0 and x0 > 0) or (by == 0 and y0 > 0)
                        or (bx + bw == wd and x0 + wd < W_img) or (by + bh == h and y0 + h < H_img))
             ref = vm.whole_area
-            merged = ref > 0 and (area > max(1.8 * ref, ref + 25) or (at_edge and area > 1.5 * ref))
-            if merged:
-                w.blob = Blob(self._disc_mean_shift(g, sel8, sat, lut, cx0, cy0, cy1, cx1, px, py, rad, x0, y0),
-                              cen, area, rad, window, merged=True)
+            if ref > 0 and (area > max(1.8 * ref, ref + 25) or (at_edge and area > 1.5 * ref)):
+                sel8 = blobmask[cy0:cy1, col + cx0:col + cx1]
+                sat = g.hsv[cy0:cy1, cx0:cx1, 1]
+                uv = self._disc_mean_shift(g, sel8, sat, lut, cx0, cy0, cy1, cx1, fw[0], fw[1], vm.radius, x0, y0)
+                w.blob = Blob(uv, cen, area, vm.radius, window, merged=True)
                 continue
-            uv, fitted = np.array(cen), False
+            u, v, fitted = cen[0], cen[1], False
             if self.cfg.limb_centre and vm.limb_offset is not None and vm.limb_frame == frame - 1:
                 # The limb fit needs a start near the ball's centre; last frame's centre
                 # moved with the blob is one (the offset from the centroid changes slowly).
-                uv = np.array((cen[0] + vm.limb_offset[0], cen[1] + vm.limb_offset[1]))
+                u, v = cen[0] + vm.limb_offset[0], cen[1] + vm.limb_offset[1]
             else:
-                c = self._circle_centre(vm, sel8, area, frame)
+                c = self._circle_centre(vm, blobmask[cy0:cy1, col + cx0:col + cx1], area, frame)
                 if c is not None:
-                    uv, fitted = np.array((ox + c[0], oy + c[1])), True
-            w.blob = Blob(uv, cen, area, math.sqrt(area / math.pi), window, fitted=fitted)
+                    u, v, fitted = ox + c[0], oy + c[1], True
             if self.cfg.limb_centre:
-                w._job = _Job(g, sel8, ox, oy, x0, y0)
+                w.blob = Blob(None, cen, area, math.sqrt(area / math.pi), window, fitted=fitted)
+                w._job = (blobmask, g.tile, col, wd, h, cx0, cy0, cx1, cy1, o[q + 4], x0, y0, u, v)
+            else:
+                w.blob = Blob(np.array((u, v)), cen, area, math.sqrt(area / math.pi), window, fitted=fitted)
 
     @staticmethod
     def _disc_mean_shift(g, sel8, sat, lut, cx0, cy0, cy1, cx1, px, py, rad, x0, y0) -> np.ndarray:
@@ -371,52 +441,43 @@ class Detector:
         vm.whole = (frame, area) if area >= 0.96 * disc else None
         return (cx, cy) if area < 0.92 * disc else None
 
-    def _weight_lut(self, view: int, name: str, ref: float) -> np.ndarray:
-        """(256,) uint8 saturation -> weight: 13 at the model's lower bound, 255 from ``ref``
-        (the blob's mean saturation) up, and 0 at 0 (off the blob); cached while ``ref``
-        moves less than 4 levels."""
-        key = self._wlut.get((view, name))
-        if key is not None and abs(key[0] - ref) < 4:
-            return key[1]
-        lo = float(self._sat_lo[name])
-        v = np.arange(256, dtype=np.float32)
-        lut = (np.clip((v - lo) / max(ref - lo, 8.0), 0.05, 1.0) * 255).astype(np.uint8)
-        lut[0] = 0
-        self._wlut[(view, name)] = (ref, lut)
-        return lut
-
     def _refine_on_limbs(self, windows: list[Window], frame: int) -> None:
-        """Move each window blob's centre onto its ball's limb (:func:`limb.limb_centres`),
-        all windows of a tile in one batch; the limb radius becomes the blob's radius."""
-        groups: dict[int, tuple[np.ndarray, list[Window]]] = {}
+        """Move each window blob's centre onto its ball's limb (:func:`limb.limb_fit`), all
+        windows of a gate call in one batch; the limb radius becomes the blob's radius. A
+        blob without a limb keeps its start as centre."""
+        groups: dict[int, list[Window]] = {}
         for w in windows:
             if w.blob is not None and w._job is not None:
-                tile = w._job.g.tile
-                groups.setdefault(id(tile), (tile, []))[1].append(w)
-        for tile, group in groups.values():
-            items = []
+                groups.setdefault(id(w._job[0]), []).append(w)
+        for group in groups.values():
+            rows, fit = [], []
             for w in group:
-                j = w._job
-                col = j.g.col  # the window's corner (x0, y0) in the image is (col, 0) in the tile
-                h, wd = j.g.mask.shape
-                u, v = w.blob.uv.tolist()
-                items.append(((col, 0, col + wd, h), j.blob, (j.bx - j.x0 + col, j.by - j.y0),
-                              (u - j.x0 + col, v - j.y0)))
-            for w, c in zip(group, limb_centres(tile, items)):
-                j, b, vm = w._job, w.blob, w.vm
+                _, _, col, wd, h, cx0, cy0, cx1, cy1, area, x0, y0, u, v = w._job
+                if area >= _LIMB_MIN_AREA:
+                    # In the tile: the window's corner (x0, y0) is at (col, 0), and its part of
+                    # the blob mask holds its blob alone, within the crop.
+                    rows.append((col, 0, col + wd - 1, h - 1, u - x0 + col, v - y0, area,
+                                 col + cx0, cy0, col + cx1 - 1, cy1 - 1))
+                    fit.append(w)
+            j0 = group[0]._job
+            got = dict(zip(map(id, fit), limb_fit(j0[1], j0[0], np.array(rows, np.float64)).tolist())) if rows else {}
+            for w in group:
+                _, _, col, _, _, _, _, _, _, _, x0, y0, u, v = w._job
+                b, vm = w.blob, w.vm
+                c = got.get(id(w))
                 whole = vm.whole_area
-                if c is not None and c[2] * c[2] < 0.55 * whole / math.pi:
-                    c = None  # a circle through a sliver's own edges (r < 0.75 of the ball's)
-                if c is None:
-                    vm.limb_offset = None
-                    # Without a limb, a blob under 55 % of the ball has no centre to trust
-                    # (a crescent beside whatever hides the rest).
-                    b.doubtful = b.area < 0.55 * whole
+                if c is not None and c[2] == c[2] and not c[2] * c[2] < 0.55 * whole / math.pi:
+                    x, y = c[0] - col + x0, c[1] + y0
+                    b.uv = np.array((x, y))
+                    b.radius, b.limb = c[2], True
+                    vm.limb_offset, vm.limb_frame = (x - b.centroid[0], y - b.centroid[1]), frame
                     continue
-                x, y = c[0] - j.g.col + j.x0, c[1] + j.y0
-                b.uv = np.array((x, y))
-                b.radius, b.limb = float(c[2]), True
-                vm.limb_offset, vm.limb_frame = (x - b.centroid[0], y - b.centroid[1]), frame
+                # Refused, or a circle through a sliver's own edges (r < 0.75 of the ball's).
+                b.uv = np.array((u, v))
+                vm.limb_offset = None
+                # Without a limb, a blob under 55 % of the ball has no centre to trust
+                # (a crescent beside whatever hides the rest).
+                b.doubtful = b.area < 0.55 * whole
 
 
 def clip_box(x0: float, y0: float, x1: float, y1: float, W: int, H: int) -> Box:

@@ -330,9 +330,21 @@ def limb_centres(bgr: np.ndarray, items: list[Item]) -> list[tuple[float, float,
     it = np.array(rows, np.float64)
     if not alone:
         it[:, 7:] = np.nan
+    for n, (cx, cy, r) in enumerate(limb_fit(bgr, mask, it).tolist()):
+        if r == r:
+            out[idx[n]] = (cx, cy, r)
+    return out
+
+
+def limb_fit(bgr: np.ndarray, mask: np.ndarray, it: np.ndarray) -> np.ndarray:
+    """:func:`limb_centres` on its arrays, for a caller that has them: bgr (H, W, 3) uint8;
+    mask (H, W) uint8, non-zero on the blobs (within an item's box, its blob's pixels only);
+    it (N, 11) float64 per item: its box x0, y0, x1 - 1, y1 - 1 and start x, y px, its
+    blob's area px (>= 20), and x0, y0, x1, y1 px bounding every mask pixel of its box
+    (NaN: not known). Returns (N, 3) float64: centre x, y and radius px, NaN where refused."""
     jc, x, y, c0, Ji, r0, J = _limb_samples(mask, it)
     if J == 0:
-        return out
+        return np.full((len(it), 3), np.nan)
     # The colours by OpenCV's remap (SIMD, several times faster than a compiled loop at
     # this): BGRA, whose remap is twice as fast as BGR's; maps as one long row where they fit.
     bgra = cv2.cvtColor(bgr, cv2.COLOR_BGR2BGRA)
@@ -340,7 +352,4 @@ def limb_centres(bgr: np.ndarray, items: list[Item]) -> list[tuple[float, float,
         S = cv2.remap(bgra, x.reshape(1, -1), y.reshape(1, -1), cv2.INTER_LINEAR)
     else:
         S = cv2.remap(bgra, x.reshape(-1, _NQ), y.reshape(-1, _NQ), cv2.INTER_LINEAR)
-    for n, (cx, cy, r) in enumerate(_fit_limbs(S.reshape(-1, 4), jc, it, c0, Ji, r0, J).tolist()):
-        if r == r:
-            out[idx[n]] = (cx, cy, r)
-    return out
+    return _fit_limbs(S.reshape(-1, 4), jc, it, c0, Ji, r0, J)

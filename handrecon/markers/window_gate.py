@@ -48,13 +48,20 @@ class GatedWindow:
     """One marker's window, views into shared arrays: mask (h, w) uint8 0/255 after the
     neighbour search; clean, the same with thin spurs opened away (the marker's blob
     outline restored, see :func:`gate_windows`); hsv (h, w, 3) uint8 of the same pixels;
-    the BGR pixels are ``tile[:h, col:col + w]``."""
+    the BGR pixels are ``tile[:h, col:col + w]``. The shared arrays, for compiled passes
+    over all windows: ``planes`` (2, th, *) uint8, masks in plane 0 and cleaned masks in
+    plane 1, this window's from byte column ``mcol`` (its cleaned mask is plane 0's where
+    ``opened`` is false); ``hsv_tile`` (th, tw, 3) uint8, the tile's HSV."""
 
     mask: np.ndarray
     clean: np.ndarray
     hsv: np.ndarray
     tile: np.ndarray  # (th, tw, 3) uint8 BGR: every window of the call, side by side
     col: int  # this window's first column in ``tile`` (its rows start at 0)
+    planes: np.ndarray
+    mcol: int
+    opened: bool
+    hsv_tile: np.ndarray
 
 
 def gate_windows(views: list[tuple[np.ndarray, list[tuple[int, list, Box | None, int]]]],
@@ -116,7 +123,7 @@ def gate_windows(views: list[tuple[np.ndarray, list[tuple[int, list, Box | None,
     for (_, v, _, (x0, y0, x1, y1), k, i), a, g in zip(items, offs, rows):
         w, h, c = x1 - x0, y1 - y0, g[5]
         m = masks[:h, c:c + w]
-        out[v][i] = GatedWindow(m, cleans[:h, c:c + w] if k else m, hsv[:h, a:a + w], tile, a)
+        out[v][i] = GatedWindow(m, cleans[:h, c:c + w] if k else m, hsv[:h, a:a + w], tile, a, res, c, k > 0, hsv)
     return out
 
 

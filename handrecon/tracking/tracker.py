@@ -798,6 +798,7 @@ def warm_up() -> None:
         saturation_sum(b, sat)
         weighted_moments(b, sat, lut)
     forward_neighbour_filter(blob, 3)
+    Detector.warm_up()  # the detection pass' own kernels (handrecon.markers.window_blobs)
     _warm_projection()
     sync_warm_up()  # the time alignment's kernels (handrecon.stereo.time_align)
     triangulation_warm_up()  # the pairing's (handrecon.stereo.reproject)
