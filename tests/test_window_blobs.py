@@ -1,6 +1,6 @@
-"""The compiled detection pass against OpenCV: the run labelling against
-``cv2.connectedComponentsWithStats``, the weight table against its numpy expression, and
-the whole detector against the former per-window OpenCV detection
+"""The compiled detection pass against OpenCV: CAMSHIFT against ``cv2.CamShift``, the run
+labelling against ``cv2.connectedComponentsWithStats``, the weight table against its
+numpy expression, and the whole detector against the former per-window OpenCV detection
 (tests/detect_reference.py) on random scenes."""
 
 from __future__ import annotations
@@ -14,13 +14,17 @@ import numpy as np
 
 import handrecon.markers.detect as detect_mod
 from handrecon.markers.blob_label import blob_runs, max_runs
+from handrecon.markers.camshift import cam_shift
 from handrecon.markers.colors import MarkerColor
-from handrecon.markers.detect import Detector, ViewMarker, Window
+from handrecon.markers.detect import CAMSHIFT_CRITERIA, Detector, ViewMarker, Window
 from handrecon.markers.segment import hsv_boxes
-from handrecon.markers.window_blobs import weight_lut
+from handrecon.markers.window_blobs import NEED_CAMSHIFT, NEED_ORDER, weight_lut
 
 sys.path.insert(0, str(Path(__file__).parent))
 from detect_reference import ReferenceDetector  # noqa: E402
+
+_K5 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
+
 
 def _padded(m: np.ndarray, rng, fill: int = 255) -> tuple[np.ndarray, int, int, int]:
     """m inside a larger array as the gate lays masks out (8-byte aligned column c, rows a
@@ -30,6 +34,68 @@ def _padded(m: np.ndarray, rng, fill: int = 255) -> tuple[np.ndarray, int, int, 
     big = np.full((H + y0 + 2, (c + x0 + W + 8) // 8 * 8 + 8), fill, np.uint8)
     big[y0:y0 + H, c + x0:c + x0 + W] = m
     return big, c, x0, y0
+
+
+def _random_mask(rng, i: int) -> np.ndarray:
+    H, W = int(rng.integers(1, 90)), int(rng.integers(1, 90))
+    m = (rng.random((H, W)) < rng.uniform(0, 0.7)).astype(np.uint8) * 255
+    if i % 3 == 0:
+        m = cv2.morphologyEx(m, cv2.MORPH_OPEN, _K5)
+    if i % 4 == 0:  # a marker-like disc, often exactly symmetric
+        m[:] = 0
+        cv2.circle(m, (int(rng.integers(0, W)), int(rng.integers(0, H))), int(rng.integers(1, 30)), 255, -1)
+    return m
+
+
+def _cam_case(rng, m: np.ndarray, inside: bool) -> tuple[int, int, int, int]:
+    H, W = m.shape
+    if inside:
+        x, y = int(rng.integers(0, W)), int(rng.integers(0, H))
+        return x, y, int(rng.integers(1, W - x + 1)), int(rng.integers(1, H - y + 1))
+    return (int(rng.integers(-20, W + 5)), int(rng.integers(-20, H + 5)),
+            int(rng.integers(1, 60)), int(rng.integers(1, 60)))
+
+
+def test_cam_shift_is_opencvs_wherever_it_is_sure():
+    rng = np.random.default_rng(1)
+    n, unsure = 6000, 0
+    for i in range(n):
+        m = _random_mask(rng, i)
+        x, y, w, h = _cam_case(rng, m, inside=i % 2 == 1)
+        _, want = cv2.CamShift(m, (x, y, w, h), CAMSHIFT_CRITERIA)
+        c = 8 * int(rng.integers(0, 3))  # the mask at an aligned column, as the gate lays it
+        img = np.zeros((m.shape[0], c + (m.shape[1] + 7) // 8 * 8 + 8), np.uint8)
+        img[:, c:c + m.shape[1]] = m
+        *got, sure = cam_shift(img, c, m.shape[1], m.shape[0], x, y, w, h, 10, 1.0)
+        unsure += not sure
+        if sure:
+            assert tuple(got) == tuple(want), (i, (x, y, w, h))
+    assert unsure < 0.1 * n  # mostly exact discs and single pixels, whose orientation is noise
+
+
+def test_cam_shift_is_sure_of_tracking_like_blobs():
+    """Blurred, noisy discs in 40-50 px windows (as tracking sees markers): OpenCV is
+    rarely asked (mostly where the mass centre is exactly half-way between pixels, and its
+    rounding depends on whether OpenCV's build fuses a multiply-add; 1 window in ~600 on the
+    foreign take)."""
+    rng = np.random.default_rng(2)
+    n, unsure = 2000, 0
+    for _ in range(n):
+        W, H = int(rng.integers(36, 52)), int(rng.integers(36, 52))
+        img = np.zeros((H, W), np.float32)
+        r = rng.uniform(5, 15)
+        cv2.circle(img, (int(rng.uniform(15, W - 15) * 16), int(rng.uniform(15, H - 15) * 16)),
+                   int(r * 16), 1.0, -1, cv2.LINE_AA, 4)
+        m = ((img + rng.normal(0, 0.15, img.shape)) > 0.5).astype(np.uint8) * 255
+        x, y = int(rng.integers(0, W // 2)), int(rng.integers(0, H // 2))
+        _, want = cv2.CamShift(m, (x, y, int(2 * r), int(2 * r)), CAMSHIFT_CRITERIA)
+        img8 = np.zeros((H, (W + 7) // 8 * 8), np.uint8)
+        img8[:, :W] = m
+        *got, sure = cam_shift(img8, 0, W, H, x, y, int(2 * r), int(2 * r), 10, 1.0)
+        unsure += not sure
+        if sure:
+            assert tuple(got) == tuple(want)
+    assert unsure < 0.06 * n
 
 
 def test_blob_runs_are_opencvs_blobs():
@@ -116,14 +182,14 @@ def _same_blob(a, b) -> None:
 def test_detector_equals_the_per_window_opencv_detection(monkeypatch):
     """Both detectors on the same windows, frame after frame (their weight tables and the
     markers' limb offsets, circle fits and whole discs carried on): the same blobs, to the
-    bit, and the same marker memories. The scenes reach the windows whose candidates tie (OpenCV's labelling orders them)."""
+    bit, and the same marker memories. The scenes reach both of OpenCV's rare answers."""
     rng = np.random.default_rng(5)
-    stops = []
+    stops = set()
     real = detect_mod.window_blobs
 
     def spy(*a):
         r = real(*a)
-        stops.append(r < a[2].shape[0])  # a window left to OpenCV's labelling
+        stops.add(int(r[1]))
         return r
 
     monkeypatch.setattr(detect_mod, "window_blobs", spy)
@@ -169,4 +235,4 @@ def test_detector_equals_the_per_window_opencv_detection(monkeypatch):
                     if w.blob is not None and not w.blob.merged:
                         vm_n.area = vm_o.area = w.blob.area
                         vm_n.uv = vm_o.uv = w.blob.uv.copy()
-    assert any(stops)
+    assert {NEED_CAMSHIFT, NEED_ORDER} <= stops

@@ -4,11 +4,12 @@ Each marker with a position in a view gets a small window around its predicted c
 All windows of both views are gated in one pass (:func:`handrecon.markers.window_gate.gate_windows`:
 HSV boxes, forward neighbour search, spur opening); then in each window:
 
-1. ``cv2.CamShift`` on the cleaned mask from the prediction (thesis 2.1.3.2.3);
+1. CAMSHIFT on the mask from the prediction (thesis 2.1.3.2.3);
 2. the marker's blob is the connected component of CAMSHIFT's crop nearest the
    prediction (a look-alike touching the window does not pull it); the other sizeable
    components are kept as alternatives for the tracker's labelling;
-3. its centre: the saturation-weighted centroid, moved onto the ball's limb by colour
+3. its centre: the saturation-weighted centroid (1-3 in one compiled pass over the
+   windows, :mod:`.window_blobs`), moved onto the ball's limb by colour
    unmixing (:mod:`.limb`, all windows of a pair in one batch), started from last frame's
    limb offset or from a circle fit of a partly hidden disc (:mod:`.circle_fit`).
 
@@ -32,7 +33,8 @@ from handrecon.markers.colors import MarkerColor
 from handrecon.markers.limb import limb_fit
 from handrecon.markers.look import Template
 from handrecon.markers.segment import blob_stats, hsv_boxes
-from handrecon.markers.window_blobs import MAX_PICK, OI_COLS, OI_PICK, weight_lut, window_blobs
+from handrecon.markers.window_blobs import (MAX_PICK, NEED_CAMSHIFT, NEED_ORDER, OI_COLS, OI_PICK, start_window,
+                                            weight_lut, window_blobs)
 from handrecon.markers.window_gate import GatedWindow, gate_windows
 
 Box = tuple[int, int, int, int]  # x0, y0, x1, y1 px, end exclusive
@@ -253,9 +255,9 @@ class Detector:
         """CAMSHIFT from each job's start (x, y) raw px, then the marker's blob and centre
         (jobs: window, its gated window, start, view, image shape; all of one gate call).
 
-        ``cv2.CamShift`` per window (thesis 2.1.3.2.3), from a window of 1.6 radii + 1 px
-        about the start; the blob choice and the moments of all windows in one compiled
-        pass (:mod:`.window_blobs`), OpenCV answering the rare windows it returns for. The
+        CAMSHIFT (thesis 2.1.3.2.3, from a window of 1.6 radii + 1 px about the start),
+        the blob choice and the moments of all windows run in one compiled pass
+        (:mod:`.window_blobs`), OpenCV answering the rare windows it returns for. The
         centroid weights each pixel by its saturation, ramping from the model's lower bound
         to the blob's mean: edge pixels, part marker and part background, count in
         proportion (a binary mask loses more of the shaded side than of the lit side).
@@ -267,19 +269,9 @@ class Detector:
         for w, g, start, v, _ in jobs:
             vm = w.vm
             h, wd = g.mask.shape
-            px, py = start[0] - w.box[0], start[1] - w.box[1]
-            r = vm.radius * 1.6 + 1
-            wx0, wy0 = max(int(px - r), 0), max(int(py - r), 0)
-            wx1, wy1 = min(int(px + r) + 2, wd), min(int(py + r) + 2, h)
-            if wx1 - wx0 < 1 or wy1 - wy0 < 1:
-                wx0, wy0, wx1, wy1 = 0, 0, wd, h
-            try:
-                _, win = cv2.CamShift(g.mask, (wx0, wy0, wx1 - wx0, wy1 - wy0), CAMSHIFT_CRITERIA)
-            except cv2.error:
-                win = (0, 0, 0, 0)
-            iw.append((g.mcol, int(g.opened), g.col, wd, h, 2 * self._slot[vm.name] + v, *win))
-            fw.append((px, py, max(cfg.min_pixels, cfg.min_area_fraction * vm.area), vm.area,
-                       float(self._sat_lo[vm.name])))
+            iw.append((g.mcol, int(g.opened), g.col, wd, h, 2 * self._slot[vm.name] + v, 0, 0, 0, 0, 0))
+            fw.append((start[0] - w.box[0], start[1] - w.box[1], max(cfg.min_pixels, cfg.min_area_fraction * vm.area),
+                       vm.area, float(self._sat_lo[vm.name]), vm.radius))
         n = len(jobs)
         th, tw = g0.tile.shape[:2]
         blobmask = np.zeros((th, tw), np.uint8)
@@ -290,11 +282,19 @@ class Detector:
         hsv = g0.hsv_tile.reshape(th, 3 * tw)
         i = 0
         while i < n:
-            i = window_blobs(g0.planes, hsv, iw_a, fw_a, self._lut_ref, self._luts, i, blobmask, oi, of, lut0)
-            if i < n:
-                self._measure_tied(jobs[i], iw[i], fw[i], blobmask, oi[i], of[i], lut0[i])
+            i, why = window_blobs(g0.planes, hsv, iw_a, fw_a, self._lut_ref, self._luts, i, blobmask, oi, of, lut0)
+            if why == NEED_CAMSHIFT:  # OpenCV's window, where rounding could go either way
+                g, r = jobs[i][1], iw_a[i]
+                try:
+                    _, win = cv2.CamShift(g.mask, start_window(*fw[i][:2], fw[i][5], *g.mask.shape[::-1]),
+                                          CAMSHIFT_CRITERIA)
+                except cv2.error:
+                    win = (0, 0, 0, 0)
+                r[6:11] = (*win, 1)
+            elif why == NEED_ORDER:
+                self._measure_tied(jobs[i], iw_a[i].tolist(), fw[i], blobmask, oi[i], of[i], lut0[i])
                 i += 1
-        for (w, g, _, _, shape), ri, rf, o, f, lut in zip(jobs, iw, fw, oi.tolist(), of.tolist(), lut0):
+        for (w, g, _, _, shape), ri, rf, o, f, lut in zip(jobs, iw_a.tolist(), fw, oi.tolist(), of.tolist(), lut0):
             self._take(w, g, shape, ri, rf, o, f, lut, blobmask, frame)
 
     def _measure_tied(self, job: tuple, iw: tuple, fw: tuple, blobmask: np.ndarray, o: np.ndarray,
@@ -302,7 +302,7 @@ class Detector:
         """window_blobs' step for one window whose candidates tie on their sort key, by
         OpenCV's labelling (whose order breaks the tie): o, f, lut0 its rows, filled."""
         w, g = job[0], job[1]
-        _, _, a, wd, h, slot, cx, cy, cw, ch = iw
+        _, _, a, wd, h, slot, cx, cy, cw, ch, _ = iw
         cx0, cy0 = max(cx - 2, 0), max(cy - 2, 0)
         cx1, cy1 = min(cx + cw + 2, wd), min(cy + ch + 2, h)
         picked = self._pick_blobs(w.vm, g.clean[cy0:cy1, cx0:cx1], (fw[0] - cx0, fw[1] - cy0))

@@ -1,17 +1,19 @@
-"""The marker's blob and its weighted moments in every window of one gate call: one
-compiled pass after CAMSHIFT (:mod:`.window_gate`, ``handrecon.markers.detect``).
+"""CAMSHIFT, the marker's blob and its weighted moments in every window of one gate call:
+one compiled pass after the gate (:mod:`.window_gate`, ``handrecon.markers.detect``).
 
-Why: per window this was a labelling (``cv2.connectedComponents`` and, for several blobs,
+Why: per window this was a ``cv2.CamShift``, a labelling (``cv2.connectedComponents`` and, for several blobs,
 its statistics), a count, a bounding box, a weight table, two moment kernels and a dozen
 numpy slices and arrays: each costing its overhead rather than its ~2,000 pixels, ten
 windows a pair. The kernel does the same steps window after window (see
 ``handrecon.markers.detect.Detector`` for what they mean):
 
-1. 8-connected labelling (:func:`.blob_label.blob_runs`) of the cleaned mask in
+1. CAMSHIFT (:func:`.camshift.cam_shift`) on the window's mask from a window of 1.6 radii
+   plus 1 px about the prediction;
+2. 8-connected labelling (:func:`.blob_label.blob_runs`) of the cleaned mask in
    CAMSHIFT's window grown by 2 px; the blobs of at least ``need`` px are candidates,
    those of a quarter of the marker's area preferred, nearest the prediction first (the
    largest first while the marker's area is unknown); three at most;
-2. per candidate, its mean saturation sets the weight table (cached per view and marker
+3. per candidate, its mean saturation sets the weight table (cached per view and marker
    while that mean moves less than 4 levels, in the order the windows are processed), and
    the table's weights give the moments m00, m10, m01.
 
@@ -19,9 +21,12 @@ The first candidate's pixels are written (255) into ``blobmask``, the tile-sized
 limb fit (:func:`.limb.limb_fit`) reads and the circle fit and merged-blob estimate take
 views of; each window's part of it holds that window's blob alone.
 
-Candidates tied on their sort key were ordered by numpy's sort of OpenCV's labels, which
-number blobs otherwise than the runs do: the kernel stops before such a window and returns
-its index; the caller measures it with OpenCV and calls again from the next window.
+Two cases go back to OpenCV, so that results stay OpenCV's to the last bit: a CAMSHIFT
+window that floating-point error could move (:func:`.camshift.cam_shift` says when; the
+caller puts ``cv2.CamShift``'s window in the row and calls again from that window), and
+candidates tied on their sort key (numpy's sort of OpenCV's labels ordered them, which
+number blobs otherwise than the runs do; the caller measures that window with OpenCV and
+calls again from the next). The kernel stops before such a window and says why.
 """
 
 from __future__ import annotations
@@ -32,13 +37,29 @@ import numpy as np
 
 from handrecon.core.jit import kernel
 from handrecon.markers.blob_label import blob_runs, max_runs
+from handrecon.markers.camshift import cam_shift
 
 # Columns of the per-window integer inputs (iw) and outputs (oi): see window_blobs.
-IW = ("mcol", "plane", "col", "w", "h", "slot", "cx", "cy", "cw", "ch")
-FW = ("px", "py", "need", "area", "lo")
+IW = ("mcol", "plane", "col", "w", "h", "slot", "cx", "cy", "cw", "ch", "given")
+FW = ("px", "py", "need", "area", "lo", "rad")
 MAX_PICK = 3
 OI_PICK = 5  # oi's first column of the candidates (5 each)
 OI_COLS = OI_PICK + 5 * MAX_PICK
+NEED_CAMSHIFT, NEED_ORDER = 1, 2  # why the kernel stopped before a window
+
+_CAM_ITERS, _CAM_EPS = 10, 1.0  # CAMSHIFT's criterion (detect.CAMSHIFT_CRITERIA)
+
+
+@kernel
+def start_window(px, py, rad, wd, h):  # pragma: no cover (compiled)
+    """CAMSHIFT's first window (x, y, w, h) px: 1.6 radii + 1 px about the prediction
+    (px, py), clipped to the window's (wd, h); the whole window if that is empty."""
+    r = rad * 1.6 + 1
+    wx0, wy0 = max(int(px - r), 0), max(int(py - r), 0)
+    wx1, wy1 = min(int(px + r) + 2, wd), min(int(py + r) + 2, h)
+    if wx1 - wx0 < 1 or wy1 - wy0 < 1:
+        wx0, wy0, wx1, wy1 = 0, 0, wd, h
+    return wx0, wy0, wx1 - wx0, wy1 - wy0
 
 
 @kernel
@@ -98,26 +119,33 @@ def _order(st, n, need, area, pcx, pcy, keys, ok):  # pragma: no cover (compiled
 @kernel
 def window_blobs(planes, hsv, iw, fw, lut_ref, luts, start, blobmask, oi, of,
                  lut0):  # pragma: no cover (compiled)
-    """Windows start.. of iw (n, 10) int64 / fw (n, 5) float64 rows (columns IW / FW: the
+    """Windows start.. of iw (n, 11) int64 / fw (n, 6) float64 rows (columns IW / FW: the
     window's mask column in planes (2, th, *) uint8 and the plane of its cleaned mask, its
-    column in the tile, size px, weight-table slot, CAMSHIFT's window x, y, w, h px in it;
-    the prediction px in the window, the fewest pixels of a candidate, the marker's running
-    area px, its colour's saturation floor). hsv (th, 3 tw) uint8: the tile's HSV rows.
+    column in the tile, size px, weight-table slot, CAMSHIFT's window x, y, w, h px in it,
+    and whether that is given (OpenCV's) or to be found (it is written there); the
+    prediction px in the window, the fewest pixels of a candidate, the marker's running
+    area px, its colour's saturation floor, its radius px). hsv (th, 3 tw) uint8: the tile's HSV rows.
     lut_ref (S,) / luts (S, 256): the weight tables' cache (NaN: none), updated.
 
     Fills oi (n, OI_COLS) int64: candidates m (0: no blob), the crop x0, y0, x1, y1 px in
     the window, then per candidate its box x, y, w, h and area px in the crop; of (n, 3
     MAX_PICK): per candidate m00, m10, m01 (crop px); lut0 (n, 256): the first candidate's
     weights; blobmask (th, tw) uint8 (zero): 255 on the first candidate's pixels.
-    Returns the window it stopped before (candidates tied), or n.
+    Returns (the window it stopped before, why: NEED_*), or (n, 0).
     """
     n = iw.shape[0]
     keys = np.empty(64)
     for i in range(start, n):
         c, pl, a, wd, h, slot = iw[i, 0], iw[i, 1], iw[i, 2], iw[i, 3], iw[i, 4], iw[i, 5]
-        cx, cy, cw, ch = iw[i, 6], iw[i, 7], iw[i, 8], iw[i, 9]
         o = oi[i]
         o[:] = 0
+        if iw[i, 10] == 0:
+            sx, sy, sw, sh = start_window(fw[i, 0], fw[i, 1], fw[i, 5], wd, h)
+            cx, cy, cw, ch, sure = cam_shift(planes[0], c, wd, h, sx, sy, sw, sh, _CAM_ITERS, _CAM_EPS)
+            if not sure:
+                return i, NEED_CAMSHIFT
+            iw[i, 6], iw[i, 7], iw[i, 8], iw[i, 9] = cx, cy, cw, ch
+        cx, cy, cw, ch = iw[i, 6], iw[i, 7], iw[i, 8], iw[i, 9]
         if cw <= 0 or ch <= 0:
             continue
         cx0, cy0 = max(cx - 2, 0), max(cy - 2, 0)
@@ -132,7 +160,7 @@ def window_blobs(planes, hsv, iw, fw, lut_ref, luts, start, blobmask, oi, of,
             keys = np.empty(nb)
         m, tie = _order(st, nb, fw[i, 2], fw[i, 3], fw[i, 0] - cx0, fw[i, 1] - cy0, keys, ok)
         if tie:
-            return i
+            return i, NEED_ORDER
         m = min(m, MAX_PICK)
         o[0] = m
         for j in range(m):
@@ -171,4 +199,4 @@ def window_blobs(planes, hsv, iw, fw, lut_ref, luts, start, blobmask, oi, of,
                 for r in range(nr):
                     if runs[r, 3] == k:
                         blobmask[cy0 + runs[r, 0], a + cx0 + runs[r, 1]:a + cx0 + runs[r, 2] + 1] = 255
-    return n
+    return n, 0
