@@ -268,8 +268,7 @@ class Detector:
         iw, fw = [], []
         for w, g, start, v, _ in jobs:
             vm = w.vm
-            h, wd = g.mask.shape
-            iw.append((g.mcol, int(g.opened), g.col, wd, h, 2 * self._slot[vm.name] + v, 0, 0, 0, 0, 0))
+            iw.append((g.mcol, int(g.opened), g.col, g.w, g.h, 2 * self._slot[vm.name] + v, 0, 0, 0, 0, 0))
             fw.append((start[0] - w.box[0], start[1] - w.box[1], max(cfg.min_pixels, cfg.min_area_fraction * vm.area),
                        vm.area, float(self._sat_lo[vm.name]), vm.radius))
         n = len(jobs)
@@ -286,7 +285,7 @@ class Detector:
             if why == NEED_CAMSHIFT:  # OpenCV's window, where rounding could go either way
                 g, r = jobs[i][1], iw_a[i]
                 try:
-                    _, win = cv2.CamShift(g.mask, start_window(*fw[i][:2], fw[i][5], *g.mask.shape[::-1]),
+                    _, win = cv2.CamShift(g.mask, start_window(*fw[i][:2], fw[i][5], g.w, g.h),
                                           CAMSHIFT_CRITERIA)
                 except cv2.error:
                     win = (0, 0, 0, 0)

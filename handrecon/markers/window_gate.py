@@ -45,23 +45,35 @@ _GAP = 4  # zero columns between windows in the tile (the layout limb_centres' r
 
 @dataclass(slots=True)
 class GatedWindow:
-    """One marker's window, views into shared arrays: mask (h, w) uint8 0/255 after the
-    neighbour search; clean, the same with thin spurs opened away (the marker's blob
-    outline restored, see :func:`gate_windows`); hsv (h, w, 3) uint8 of the same pixels;
-    the BGR pixels are ``tile[:h, col:col + w]``. The shared arrays, for compiled passes
-    over all windows: ``planes`` (2, th, *) uint8, masks in plane 0 and cleaned masks in
-    plane 1, this window's from byte column ``mcol`` (its cleaned mask is plane 0's where
-    ``opened`` is false); ``hsv_tile`` (th, tw, 3) uint8, the tile's HSV."""
+    """One marker's window in the shared arrays of its gate call: ``planes`` (2, th, *)
+    uint8, masks in plane 0 and cleaned masks in plane 1, this window's from byte column
+    ``mcol`` (its cleaned mask is plane 0's where ``opened`` is false); ``hsv_tile`` and
+    ``tile`` (th, tw, 3) uint8, the HSV and BGR pixels of every window side by side, this
+    one's from column ``col`` (its rows start at 0); w, h its size px. The views of its
+    own pixels (made when asked for: compiled passes read the shared arrays): mask (h, w)
+    uint8 0/255 after the neighbour search; clean, the same with thin spurs opened away
+    (the marker's blob outline restored, see :func:`gate_windows`); hsv (h, w, 3) uint8."""
 
-    mask: np.ndarray
-    clean: np.ndarray
-    hsv: np.ndarray
-    tile: np.ndarray  # (th, tw, 3) uint8 BGR: every window of the call, side by side
-    col: int  # this window's first column in ``tile`` (its rows start at 0)
     planes: np.ndarray
     mcol: int
     opened: bool
     hsv_tile: np.ndarray
+    tile: np.ndarray  # (th, tw, 3) uint8 BGR: every window of the call, side by side
+    col: int
+    w: int
+    h: int
+
+    @property
+    def mask(self) -> np.ndarray:
+        return self.planes[0, :self.h, self.mcol:self.mcol + self.w]
+
+    @property
+    def clean(self) -> np.ndarray:
+        return self.planes[int(self.opened), :self.h, self.mcol:self.mcol + self.w]
+
+    @property
+    def hsv(self) -> np.ndarray:
+        return self.hsv_tile[:self.h, self.col:self.col + self.w]
 
 
 def gate_windows(views: list[tuple[np.ndarray, list[tuple[int, list, Box | None, int]]]],
@@ -88,9 +100,8 @@ def gate_windows(views: list[tuple[np.ndarray, list[tuple[int, list, Box | None,
     if not items:
         return out
     nb = max(len(it[2]) for it in items)
-    kmax = max(it[4] for it in items)
     L = max(int(min_extent), 0)
-    rows, offs, a, ra = [], [], 0, 0
+    rows, a, ra, th, kmax = [], 0, 0, 0, 0
     for _, v, hb, (x0, y0, x1, y1), k, _ in items:
         if k < 0 or (k and k % 2 == 0):
             raise ValueError(f"opening size must be 0 or odd, got {k}")
@@ -100,12 +111,15 @@ def gate_windows(views: list[tuple[np.ndarray, list[tuple[int, list, Box | None,
         for lo, hi in hb:
             row += lo
             row += hi
-        rows.append(row + [1, 0, 0, 0, 0, 0] * (nb - len(hb)))  # never used: beyond len(hb)
-        offs.append(a)
+        if len(hb) < nb:
+            row += [1, 0, 0, 0, 0, 0] * (nb - len(hb))  # never used: beyond len(hb)
+        rows.append(row)
         a += w + _GAP
         ra += 64 * nw
+        th = h if h > th else th
+        kmax = k if k > kmax else kmax
     geom = np.array(rows, np.int64)
-    th, tw = int(geom[:, 2].max()), a
+    tw = a
     tile = np.empty((th, tw, 3), np.uint8)  # gaps and rows below a short window: never read
     frames = [bgr for bgr, _ in views]
     if all(f.flags.c_contiguous and f.dtype == np.uint8 and f.ndim == 3 and f.shape[2] == 3 for f in frames):
@@ -113,17 +127,14 @@ def gate_windows(views: list[tuple[np.ndarray, list[tuple[int, list, Box | None,
         f1 = frames[-1].reshape(frames[-1].shape[0], -1)
         _copy_windows(f0, f1, geom, tile.reshape(th, 3 * tw))  # (ten numpy copies cost ~10 us)
     else:
-        for (_, v, _, (x0, y0, x1, y1), _, _), a in zip(items, offs):
-            tile[:y1 - y0, a:a + x1 - x0] = frames[v][y0:y1, x0:x1]
+        for (_, v, _, (x0, y0, x1, y1), _, _), g in zip(items, rows):
+            tile[:y1 - y0, g[0]:g[0] + x1 - x0] = frames[v][y0:y1, x0:x1]
     hsv = cv2.cvtColor(tile, cv2.COLOR_BGR2HSV)
     # Masks in 64-byte aligned columns of their own: the kernel writes 8 pixels per word.
     res = np.zeros((2, th, ra), np.uint8)
     _gate_kernel(hsv.reshape(th, 3 * tw), geom, _halves(max(kmax, 3)), L, _BYTES, res.view(np.uint64))
-    masks, cleans = res
-    for (_, v, _, (x0, y0, x1, y1), k, i), a, g in zip(items, offs, rows):
-        w, h, c = x1 - x0, y1 - y0, g[5]
-        m = masks[:h, c:c + w]
-        out[v][i] = GatedWindow(m, cleans[:h, c:c + w] if k else m, hsv[:h, a:a + w], tile, a, res, c, k > 0, hsv)
+    for (_, v, _, _, k, i), g in zip(items, rows):
+        out[v][i] = GatedWindow(res, g[5], k > 0, hsv, tile, g[0], g[1], g[2])
     return out
 
 
