@@ -158,7 +158,7 @@ class Detector:
         self._sat_lo = sat_lo  # name -> the colour model's saturation floor
         # The saturation weight tables (see _measure), per view and marker: the blob mean
         # each was made for (NaN: none yet) and the (256,) uint8 table.
-        self._slot = {n: i for i, n in enumerate(boxes)}
+        self._slot = {n: (2 * i, float(sat_lo[n])) for i, n in enumerate(boxes)}  # first slot, floor
         self._lut_ref = np.full(2 * len(boxes), np.nan)
         self._luts = np.zeros((2 * len(boxes), 256), np.uint8)
 
@@ -268,9 +268,10 @@ class Detector:
         iw, fw = [], []
         for w, g, start, v, _ in jobs:
             vm = w.vm
-            iw.append((g.mcol, int(g.opened), g.col, g.w, g.h, 2 * self._slot[vm.name] + v, 0, 0, 0, 0, 0))
+            slot, lo = self._slot[vm.name]
+            iw.append((g.mcol, int(g.opened), g.col, g.w, g.h, slot + v, 0, 0, 0, 0, 0))
             fw.append((start[0] - w.box[0], start[1] - w.box[1], max(cfg.min_pixels, cfg.min_area_fraction * vm.area),
-                       vm.area, float(self._sat_lo[vm.name]), vm.radius))
+                       vm.area, lo, vm.radius))
         n = len(jobs)
         th, tw = g0.tile.shape[:2]
         blobmask = np.zeros((th, tw), np.uint8)
@@ -293,8 +294,8 @@ class Detector:
             elif why == NEED_ORDER:
                 self._measure_tied(jobs[i], iw_a[i].tolist(), fw[i], blobmask, oi[i], of[i], lut0[i])
                 i += 1
-        for (w, g, _, _, shape), ri, rf, o, f, lut in zip(jobs, iw_a.tolist(), fw, oi.tolist(), of.tolist(), lut0):
-            self._take(w, g, shape, ri, rf, o, f, lut, blobmask, frame)
+        for j, ((w, g, _, _, shape), ri, rf, o, f) in enumerate(zip(jobs, iw_a.tolist(), fw, oi.tolist(), of.tolist())):
+            self._take(w, g, shape, ri, rf, o, f, lut0, j, blobmask, frame)
 
     def _measure_tied(self, job: tuple, iw: tuple, fw: tuple, blobmask: np.ndarray, o: np.ndarray,
                       f: np.ndarray, lut0: np.ndarray) -> None:
@@ -320,13 +321,13 @@ class Detector:
                 lut0[:] = self._luts[slot]
                 blobmask[cy0:cy1, a + cx0:a + cx1][sel8 > 0] = 255
 
-    def _take(self, w: Window, g: GatedWindow, shape: tuple, iw: tuple, fw: tuple, o: list, f: list,
-              lut: np.ndarray, blobmask: np.ndarray, frame: int) -> None:
+    def _take(self, w: Window, g: GatedWindow, shape: tuple, iw: list, fw: tuple, o: list, f: list,
+              luts: np.ndarray, j: int, blobmask: np.ndarray, frame: int) -> None:
         """The window's blobs from the compiled pass' rows o (ints) and f (moments): the
         marker's, judged merged or not, its centre before the limb fit (last frame's limb
         centre moved with the centroid, else the circle fit of a partly hidden disc, else
-        the centroid), and the others (their centroids). A blob left to the limb fit gets
-        its ``uv`` there."""
+        the centroid), and the others (their centroids). luts[j]: the marker's blob's weight
+        table. A blob left to the limb fit gets its ``uv`` there."""
         w.blob, w.others, w._job = None, [], None
         if o[0] == 0:
             return
@@ -354,7 +355,7 @@ class Detector:
             if ref > 0 and (area > max(1.8 * ref, ref + 25) or (at_edge and area > 1.5 * ref)):
                 sel8 = blobmask[cy0:cy1, col + cx0:col + cx1]
                 sat = g.hsv[cy0:cy1, cx0:cx1, 1]
-                uv = self._disc_mean_shift(g, sel8, sat, lut, cx0, cy0, cy1, cx1, fw[0], fw[1], vm.radius, x0, y0)
+                uv = self._disc_mean_shift(g, sel8, sat, luts[j], cx0, cy0, cy1, cx1, fw[0], fw[1], vm.radius, x0, y0)
                 w.blob = Blob(uv, cen, area, vm.radius, window, merged=True)
                 continue
             u, v, fitted = cen[0], cen[1], False
