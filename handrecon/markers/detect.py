@@ -445,12 +445,12 @@ class Detector:
         """Move each window blob's centre onto its ball's limb (:func:`limb.limb_fit`), all
         windows of a gate call in one batch; the limb radius becomes the blob's radius. A
         blob without a limb keeps its start as centre."""
-        groups: dict[int, list[Window]] = {}
-        for w in windows:
-            if w.blob is not None and w._job is not None:
-                groups.setdefault(id(w._job[0]), []).append(w)
-        for group in groups.values():
-            rows, fit = [], []
+        todo = [w for w in windows if w._job is not None]
+        while todo:
+            mask = todo[0]._job[0]  # one batch per gate call (its tile and blob mask)
+            group = [w for w in todo if w._job[0] is mask]
+            todo = [w for w in todo if w._job[0] is not mask] if len(group) < len(todo) else []
+            rows = []
             for w in group:
                 _, _, col, wd, h, cx0, cy0, cx1, cy1, area, x0, y0, u, v = w._job
                 if area >= _LIMB_MIN_AREA:
@@ -458,13 +458,11 @@ class Detector:
                     # the blob mask holds its blob alone, within the crop.
                     rows.append((col, 0, col + wd - 1, h - 1, u - x0 + col, v - y0, area,
                                  col + cx0, cy0, col + cx1 - 1, cy1 - 1))
-                    fit.append(w)
-            j0 = group[0]._job
-            got = dict(zip(map(id, fit), limb_fit(j0[1], j0[0], np.array(rows, np.float64)).tolist())) if rows else {}
+            fits = iter(limb_fit(group[0]._job[1], mask, np.array(rows, np.float64)).tolist() if rows else ())
             for w in group:
-                _, _, col, _, _, _, _, _, _, _, x0, y0, u, v = w._job
+                _, _, col, _, _, _, _, _, _, area, x0, y0, u, v = w._job
                 b, vm = w.blob, w.vm
-                c = got.get(id(w))
+                c = next(fits) if area >= _LIMB_MIN_AREA else None
                 whole = vm.whole_area
                 if c is not None and c[2] == c[2] and not c[2] * c[2] < 0.55 * whole / math.pi:
                     x, y = c[0] - col + x0, c[1] + y0
