@@ -162,8 +162,6 @@ class Detector:
         self._lut_ref = np.full(2 * len(boxes), np.nan)
         self._luts = np.zeros((2 * len(boxes), 256), np.uint8)
 
-    # ------------------------------------------------------------------ one frame
-
     @staticmethod
     def warm_up() -> None:
         """Compile, or load from numba's cache, the detection pass' kernels (gate, window
