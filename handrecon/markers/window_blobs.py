@@ -139,6 +139,8 @@ def window_blobs(planes, hsv, iw, fw, lut_ref, luts, start, blobmask, oi, of,
         c, pl, a, wd, h, slot = iw[i, 0], iw[i, 1], iw[i, 2], iw[i, 3], iw[i, 4], iw[i, 5]
         o = oi[i]
         o[:] = 0
+        if wd <= 0 or h <= 0:  # an empty window holds no blob (cv2.CamShift refuses it)
+            continue
         if iw[i, 10] == 0:
             sx, sy, sw, sh = start_window(fw[i, 0], fw[i, 1], fw[i, 5], wd, h)
             cx, cy, cw, ch, sure = cam_shift(planes[0], c, wd, h, sx, sy, sw, sh, _CAM_ITERS, _CAM_EPS)
