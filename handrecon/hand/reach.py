@@ -8,7 +8,9 @@ After the start pose every finger has a base B_f and three phalanges of u_f mm
 * **Plane.** Index to little finger move in their own (z_H, y_H) plane through the base
   (the thesis's no-sideways-motion model), inside the solution space of thesis Fig. 3.7
   (the curled finger cannot pass behind its base, nor bend backwards much).
-* **Thumb.** Its tip lies between u and 3 u from its base (three equal links).
+* **Thumb.** Its tip lies between u and 3 u from its base (three equal links), and no
+  further round from the start pose's thumb direction than its base joint swings
+  (:func:`thumb_excess`).
 * **Palm markers** sit on the palm: where the palm's pose puts them.
 
 Each is tested with a margin (:class:`ReachConfig`): the marker's own measurement error
@@ -43,6 +45,10 @@ class ReachConfig:
 
     margin_mm: float = 15.0
     plane_mm: float = 18.0
+    # The thumb's base (CMC) joint swings it about 50-60 degrees in each of its two ways
+    # (flexion-extension, abduction-adduction) in all, so a straight thumb points at most
+    # about this far from any direction it held in the start pose.
+    thumb_cone_deg: float = 60.0
 
 
 @dataclass(frozen=True)
@@ -81,8 +87,7 @@ class HandReach:
         (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = self._ax
         x, y, z = a0 * dx + a1 * dy + a2 * dz, b0 * dx + b1 * dy + b2 * dz, c0 * dx + c1 * dy + c2 * dz
         if finger == "thumb":
-            d = math.sqrt(x * x + y * y + z * z)
-            return max(0.0, d - 3.0 * u, u - d)
+            return thumb_excess(u, x, y, z, self.model.thumb_direction, self.config.thumb_cone_deg)
         return _off_plane(_in_plane(u, y, z), x, self.config)
 
     @property
@@ -101,8 +106,34 @@ class HandReach:
             g = self.allowance * np.linspace(-1.0, 1.0, 3)
             return self.fixed[finger] + np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
         u = self.model.phalanx_mm[finger]
-        P = _region_in_h(round(u, 3), finger == "thumb", round(self.allowance, 1), self.config)
+        P = _region_in_h(round(u, 3), finger == "thumb", round(self.allowance, 1), self.config,
+                         tuple(self.model.thumb_direction))
         return self.bases[finger] + P @ self.axes.T
+
+
+def thumb_excess(u: float, x: float, y: float, z: float, direction, cone_deg: float) -> float:
+    """mm by which a thumb tip at H coordinates (x, y, z) relative to its base lies outside
+    its reachable set: the shell u <= d <= 3 u (thesis Fig. 3.11), and the cone its pose
+    allows about ``direction`` (unit (3,), the start pose's straight thumb in H).
+
+    A straight thumb (d = 3 u) points along its first link, which the base joint keeps
+    within ``cone_deg`` of the start direction; a bent one reaches further round by the
+    angle between its first link and the chord to the tip, which the outer-most pose
+    (:mod:`.thumb_ik`: O, P1, P2, T an isosceles trapezoid) gives as
+    atan2(sqrt(u^2 - a^2), a), a = (d - u) / 2: 0 degrees straight, 60 at d = 2 u.
+    Beyond the cone the excess is the tip's distance from it, d sin(angle over)."""
+    d = math.sqrt(x * x + y * y + z * z)
+    shell = max(0.0, d - 3.0 * u, u - d)
+    if d <= u:
+        return shell  # folded onto its base: any direction
+    a = 0.5 * (d - u)
+    bend = math.atan2(math.sqrt(max(u * u - a * a, 0.0)), a)
+    tx, ty, tz = direction
+    c = max(-1.0, min(1.0, (x * tx + y * ty + z * tz) / d))
+    over = math.acos(c) - math.radians(cone_deg) - bend
+    if over <= 0.0:
+        return shell
+    return max(shell, d * math.sin(min(over, 0.5 * math.pi)))
 
 
 def _in_plane(u: float, y: float, z: float) -> float:
@@ -123,7 +154,8 @@ def _off_plane(in_plane: float, x: float, config: ReachConfig) -> float:
 
 
 @lru_cache(maxsize=64)
-def _region_in_h(u: float, thumb: bool, allowance: float, config: ReachConfig, n: int = 9) -> np.ndarray:
+def _region_in_h(u: float, thumb: bool, allowance: float, config: ReachConfig,
+                 thumb_dir: tuple[float, float, float] = (0.6, 0.8, 0.0), n: int = 9) -> np.ndarray:
     """(K, 3) mm in H relative to the base: a grid over the box holding the reachable set
     of a finger (phalanx ``u`` mm) with ``allowance`` mm of margin, kept where inside. The
     set is fixed in the hand frame, so one grid serves every frame and pose."""
@@ -140,8 +172,8 @@ def _region_in_h(u: float, thumb: bool, allowance: float, config: ReachConfig, n
     # the allowance (the palm's uncertainty), so a moving hand makes it anew often.
     x, y, z = P[:, 0], P[:, 1], P[:, 2]
     if thumb:
-        d = np.sqrt(x * x + y * y + z * z)
-        keep = np.maximum(np.maximum(0.0, d - 3.0 * u), u - d) <= allowance
+        keep = np.array([thumb_excess(u, a, b, c, thumb_dir, config.thumb_cone_deg) <= allowance
+                         for a, b, c in P.tolist()])
     else:
         # A finger's in-plane distance depends on (y, z) alone: once per grid column.
         plane = {(b, c): _in_plane(u, b, c) for b in ys.tolist() for c in zs.tolist()}

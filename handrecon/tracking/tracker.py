@@ -44,6 +44,7 @@ from handrecon.stereo.time_align import warm_up as sync_warm_up
 from handrecon.tracking.label import (Scene, best_pair, dist, hand_excess, size_error,
                                       window_candidates)
 from handrecon.tracking.look_recovery import find_by_look, find_near_prediction, find_on_row, looks_like
+from handrecon.tracking.persistence import still_there
 from handrecon.tracking.projection import RawProjector, warm_up as _warm_projection
 from handrecon.tracking.search import as_blob, project_region, rectified, region_points, row_bands, warm_up as _warm_search
 from handrecon.tracking.shading_search import ball_by_shading
@@ -433,9 +434,25 @@ class StereoTracker:
                     continue
                 pair = (b, hit) if v == 0 else (hit, b)
                 d = self._judge_one(t, pair[0], pair[1], scene, "look")
-                if d is not None:
+                if d is not None and not self._still_elsewhere(t, d[3].xyz, images):
                     return d
         return None
+
+    def _still_elsewhere(self, t: MarkerTrack, X, images) -> bool:
+        """Whether a search's find at ``X`` (3,) mm is further from the marker's expected
+        place than it moves in a frame while that place still shows its colour in both
+        views (:mod:`.persistence`: the marker is likely inside a region of its colour
+        there, and the find a second object of its colour)."""
+        P = t.predicted() if t.seen else None
+        if P is None or dist(X, P) <= self.cfg.motion_gate(1):
+            return False
+        uv = self.projector.project(P[None])
+        radii = []
+        for v, vm in enumerate(t.views):
+            R = t.radius_mm(v)
+            r = self.focal[v] * R / max(distance_to_camera(P, v, self._cameras), 1.0) if R else vm.radius
+            radii.append(r)
+        return still_there(images, (uv[0][0], uv[1][0]), radii, self.lut, t.views[0].bit)
 
     def _first_by_shading(self, t: MarkerTrack, held: list[str], images, scene: Scene) -> tuple | None:
         """A marker never seen yet that no blob search took out (in front of an object of
@@ -594,7 +611,7 @@ class StereoTracker:
             pairs = pair_candidates(self.rect.left(bl.uv[None]), rr, self.Q, self.R1, self.cfg.row_tol + 1.5,
                                     self.sign, extra)
             best = best_pair(self.tracks[n], pairs, [bl], [br], scene, self.cfg)
-            if best is not None:
+            if best is not None and not self._still_elsewhere(self.tracks[n], best[0].xyz, images):
                 out[n] = ("pair", bl, br, best[0], "search")
                 scene.others[n] = best[0].xyz
         return out

@@ -1,0 +1,52 @@
+"""Whether a marker not tracked may still be where it was: its colour is still there.
+
+A marker is one ball in one place. When its windows stop measuring it because its blob
+ran into a region of its own colour (a red ball before a red cup), the ball is most
+likely still inside that region, and a clean ball of its colour found elsewhere by the
+search is a second object of its colour (another ball, a fruit, a poster) that the hand
+may well allow: the thumb's reachable set spans most of the hand. Taking it would track
+the marker on that object for as long as the object stays in view. So a search's find
+that lies further from the marker's expected place than a marker moves in one frame is
+not taken while that place still shows the marker's colour in both views (over at least
+half the disc the ball would cover there). A marker that moved away, or that something
+of another colour hides, leaves no colour at its place and is taken wherever the hand
+allows it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from handrecon.markers.segment import gate_bits
+
+# The share of the ball's disc that must show its colour for the place to count as still
+# holding it (half: the ball partly behind its own finger, or its rim blurred, still does).
+COVER = 0.5
+
+
+def colour_cover(bgr: np.ndarray, uv: tuple[float, float], r: float, lut: np.ndarray, bit: int) -> float:
+    """Share (0..1) of the disc of radius ``r`` px about ``uv`` (x, y) raw px of the (H, W,
+    3) BGR view that the marker's colour gate (plane ``bit`` of the tracker's ``lut``,
+    :func:`segment.channel_luts`) passes; 0 where the disc leaves the image."""
+    H, W = bgr.shape[:2]
+    x, y = float(uv[0]), float(uv[1])
+    if not (math.isfinite(x) and math.isfinite(y)) or r <= 0:
+        return 0.0
+    k = int(math.ceil(r))
+    x0, y0, x1, y1 = int(x) - k, int(y) - k, int(x) + k + 2, int(y) + k + 2
+    if x0 < 0 or y0 < 0 or x1 > W or y1 > H:
+        return 0.0
+    passed = gate_bits(cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2HSV), lut) & np.uint8(1 << bit)
+    yy, xx = np.ogrid[y0:y1, x0:x1]
+    disc = (xx - x) ** 2 + (yy - y) ** 2 <= r * r
+    n = int(disc.sum())
+    return float((passed[disc] > 0).sum()) / n if n else 0.0
+
+
+def still_there(images, uvs, radii, lut: np.ndarray, bit: int) -> bool:
+    """Whether both views still show the marker's colour where it was expected: ``uvs``
+    per view (x, y) raw px, ``radii`` per view its expected radius px there."""
+    return all(colour_cover(images[v], uvs[v], radii[v], lut, bit) >= COVER for v in (0, 1))
