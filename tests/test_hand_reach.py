@@ -58,17 +58,62 @@ def test_every_allowed_finger_pose_is_inside_and_far_points_are_not() -> None:
     assert reach.admits(f, cam[0] + AXES @ np.array([0.0, 0.0, 0.5 * reach.allowance]))
 
 
-def test_the_thumb_reaches_a_shell_between_one_and_three_links() -> None:
+def _thumb_bend(u: float, d: float) -> float:
+    """Angle (rad) between the thumb's first link and its chord to a tip d mm away, as the
+    outer-most pose (:func:`solve_thumb`) puts P1."""
+    j = thumb_fk(np.zeros(3), u, 0.0, 0.0, d)
+    return math.acos(float(np.dot(j[1], j[3]) / (np.linalg.norm(j[1]) * np.linalg.norm(j[3]))))
+
+
+def _perp(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    a = np.cross(v, [0.0, 0.0, 1.0] if abs(v[2]) < 0.9 else [1.0, 0.0, 0.0])
+    a /= np.linalg.norm(a)
+    return a, np.cross(v, a)
+
+
+def _thumb_chords(td: np.ndarray, cone: float, bend: float, n: int = 12) -> np.ndarray:
+    """(K, 3) unit chords of every pose a brute-force scan allows: a first link within
+    ``cone`` rad of ``td`` (the base joint's swing), the chord within ``bend`` rad of it
+    (the outer-most pose's bend at that distance; a thumb less bent than that points its
+    tip nearer its first link), turned any way about it."""
+    a, b = _perp(td)
+    out = []
+    for c in np.linspace(0.0, cone, n):
+        for p in np.linspace(0.0, 2 * math.pi, 3 * n, endpoint=False):
+            e1 = math.cos(c) * td + math.sin(c) * (math.cos(p) * a + math.sin(p) * b)
+            e1a, e1b = _perp(e1)
+            for k in np.linspace(0.0, bend, max(2, n // 2)):
+                for q in np.linspace(0.0, 2 * math.pi, 3 * n, endpoint=False):
+                    out.append(math.cos(k) * e1 + math.sin(k) * (math.cos(q) * e1a + math.sin(q) * e1b))
+    return np.array(out)
+
+
+def test_the_thumb_reaches_a_shell_between_one_and_three_links_within_its_base_joints_swing() -> None:
+    """Every tip of a brute-force scan of thumb poses (first link within the cone about the
+    start direction, chord bent from it as the outer-most pose bends) is inside; a tip whose
+    chord is far from every scanned one is outside by about its distance from them."""
     reach = _reach()
     u = MODEL.phalanx_mm["thumb"]
     B = reach.bases["thumb"]
-    for az in np.linspace(0.2, 2.0, 7):
-        for el in np.linspace(-0.2, 1.3, 7):
-            for r in (1.05 * u, 2.0 * u, 2.95 * u):
-                tip = hand_to_camera(thumb_fk(np.zeros(3), u, az, el, r)[3]) + B
-                assert reach.excess("thumb", tip) < 1e-6
+    td = np.asarray(MODEL.thumb_direction, float)
+    cone = math.radians(reach.config.thumb_cone_deg)
+    rng = np.random.default_rng(3)
+    for d in (1.3 * u, 2.0 * u, 2.95 * u):
+        chords = _thumb_chords(td, cone, _thumb_bend(u, d))
+        for c in chords[rng.choice(len(chords), 150, replace=False)]:
+            assert reach.excess("thumb", B + hand_to_camera(d * c)) < 1e-6
+        far = 0
+        for v in rng.normal(size=(400, 3)):
+            v /= np.linalg.norm(v)
+            gap = math.acos(min(1.0, float((chords @ v).max())))  # rad to the nearest allowed chord
+            if gap > math.radians(8.0):
+                e = reach.excess("thumb", B + hand_to_camera(d * v))
+                assert e == pytest.approx(d * math.sin(gap), abs=d * math.sin(math.radians(4.0)))
+                far += 1
+        assert far > 10  # the scan left directions out: the cone is a real limit
     assert reach.excess("thumb", B) == pytest.approx(u)
-    assert reach.excess("thumb", B + np.array([0.0, 0.0, -3 * u - 20.0])) == pytest.approx(20.0)
+    assert reach.excess("thumb", B + hand_to_camera(-(3 * u + 20.0) * td)) >= 20.0
+    assert reach.excess("thumb", B + hand_to_camera((3 * u + 20.0) * td)) == pytest.approx(20.0)
 
 
 def test_the_search_region_covers_the_reachable_set() -> None:

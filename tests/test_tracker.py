@@ -102,6 +102,46 @@ def test_a_lookalike_outside_its_fingers_reach_is_never_taken_not_even_while_hid
             assert np.hypot(*np.subtract(res["ring"].left.uv, c["ring"])) < 0.6
 
 
+def test_a_thumb_lookalike_its_base_joint_cannot_swing_to_is_never_taken() -> None:
+    """The thumb hides for ten frames while a disc of its colour and size shows across the
+    hand at the hand's depth: within the thesis's shell about the thumb's base (u to 3 u),
+    but further round from the start pose's thumb direction than the thumb's base joint
+    swings. The thumb is never tracked there, and is tracked again the frame it shows."""
+    from handrecon.hand.reach import thumb_excess
+
+    c = layout()
+    tips = {n: drawn_point(p, DEPTH) for n, p in c.items()}
+    hand = reach_from_start(tips)
+    u = hand.model.phalanx_mm["thumb"]
+    to_h = hand.axes.T
+
+    def shell_and_cone(uv):
+        h = to_h @ (drawn_point(uv, DEPTH) - hand.bases["thumb"])
+        d = float(np.linalg.norm(h))
+        return max(0.0, d - 3 * u, u - d), hand.excess("thumb", drawn_point(uv, DEPTH))
+
+    # A place the shell allows that the cone does not, clear of the other markers.
+    spots = [(x, y) for x in range(60, 300, 4) for y in range(40, 230, 4)
+             if shell_and_cone((x, y))[0] == 0.0 and shell_and_cone((x, y))[1] > hand.allowance + 10.0
+             and min(np.hypot(x - p[0], y - p[1]) for p in c.values()) > 30.0]
+    assert spots  # the scene does what it says
+    spot = min(spots, key=lambda q: np.hypot(q[0] - c["thumb"][0], q[1] - c["thumb"][1]))
+    fake = ("thumb", spot, 7, DEPTH)
+    assert thumb_excess(u, 0.0, 3 * u, 0.0, (0.0, 1.0, 0.0), 60.0) == 0.0  # straight along its direction
+    tk = _drawn_tracker()
+    for k in range(4):
+        tk.update(*drawn_pair(c, seed=k), hand)
+    for k in range(4, 16):
+        hidden = ("thumb",) if k < 14 else ()
+        extra = [fake] if 6 <= k < 16 else []
+        res = tk.update(*drawn_pair(c, hidden=hidden, extra=extra, seed=k), hand)
+        if k < 14:
+            assert res["thumb"].state != "tracked", k
+        else:
+            assert res["thumb"].state == "tracked", k
+            assert np.hypot(*np.subtract(res["thumb"].left.uv, c["thumb"])) < 0.6
+
+
 def test_a_lost_marker_is_searched_only_where_its_finger_reaches(monkeypatch) -> None:
     """With the hand known, a hidden marker's search covers the projection of its finger's
     reachable set, not the image: each region is a small part of the frame and holds the
