@@ -76,6 +76,27 @@ def test_a_hand_starting_off_from_rest_is_followed_out_of_its_windows(jump) -> N
     _check_at(res, moved, tol_px=0.25)
 
 
+def _hidden_beside(c: dict, name: str, fake: tuple, hand) -> list:
+    """Start-pose frames 0-3; ``name`` hidden at 4-13 while the look-alike disc ``fake``
+    shows from 6 on; [(frame, result)] of frames 4-15. The marker must not be tracked
+    while hidden, and must be tracked where it was drawn the frame it shows again."""
+    tk = _drawn_tracker()
+    for k in range(4):
+        tk.update(*drawn_pair(c, seed=k), hand)
+    out = []
+    for k in range(4, 16):
+        hidden = (name,) if k < 14 else ()
+        extra = [fake] if k >= 6 else []
+        res = tk.update(*drawn_pair(c, hidden=hidden, extra=extra, seed=k), hand)
+        if k < 14:
+            assert res[name].state != "tracked", k
+        else:
+            assert res[name].state == "tracked", k
+            assert np.hypot(*np.subtract(res[name].left.uv, c[name])) < 0.6
+        out.append((k, res))
+    return out
+
+
 def test_a_lookalike_outside_its_fingers_reach_is_never_taken_not_even_while_hidden() -> None:
     """Once the start pose gives the bases, the ring marker hides for ten frames while a
     disc of its colour and size shows 70 px beside the hand at the hand's depth (further
@@ -86,20 +107,9 @@ def test_a_lookalike_outside_its_fingers_reach_is_never_taken_not_even_while_hid
     hand = reach_from_start(tips)
     fake = ("ring", (c["ring"][0] - 90.0, c["ring"][1] + 10.0), 7, DEPTH)
     assert not hand.admits("ring", drawn_point(fake[1], DEPTH))  # the scene does what it says
-    tk = _drawn_tracker()
-    for k in range(4):
-        tk.update(*drawn_pair(c, seed=k), hand)
-    for k in range(4, 16):
-        hidden = ("ring",) if k < 14 else ()
-        extra = [fake] if 6 <= k < 16 else []
-        res = tk.update(*drawn_pair(c, hidden=hidden, extra=extra, seed=k), hand)
-        if k < 14:
-            assert res["ring"].state != "tracked", k
-            if res["ring"].xyz is not None:
-                assert np.linalg.norm(res["ring"].xyz - tips["ring"]) < 30.0, k
-        else:
-            assert res["ring"].state == "tracked", k
-            assert np.hypot(*np.subtract(res["ring"].left.uv, c["ring"])) < 0.6
+    for k, res in _hidden_beside(c, "ring", fake, hand):
+        if k < 14 and res["ring"].xyz is not None:
+            assert np.linalg.norm(res["ring"].xyz - tips["ring"]) < 30.0, k
 
 
 def test_a_thumb_lookalike_its_base_joint_cannot_swing_to_is_never_taken() -> None:
@@ -128,18 +138,7 @@ def test_a_thumb_lookalike_its_base_joint_cannot_swing_to_is_never_taken() -> No
     spot = min(spots, key=lambda q: np.hypot(q[0] - c["thumb"][0], q[1] - c["thumb"][1]))
     fake = ("thumb", spot, 7, DEPTH)
     assert thumb_excess(u, 0.0, 3 * u, 0.0, (0.0, 1.0, 0.0), 60.0) == 0.0  # straight along its direction
-    tk = _drawn_tracker()
-    for k in range(4):
-        tk.update(*drawn_pair(c, seed=k), hand)
-    for k in range(4, 16):
-        hidden = ("thumb",) if k < 14 else ()
-        extra = [fake] if 6 <= k < 16 else []
-        res = tk.update(*drawn_pair(c, hidden=hidden, extra=extra, seed=k), hand)
-        if k < 14:
-            assert res["thumb"].state != "tracked", k
-        else:
-            assert res["thumb"].state == "tracked", k
-            assert np.hypot(*np.subtract(res["thumb"].left.uv, c["thumb"])) < 0.6
+    _hidden_beside(c, "thumb", fake, hand)
 
 
 def test_a_lost_marker_is_searched_only_where_its_finger_reaches(monkeypatch) -> None:

@@ -447,11 +447,11 @@ class StereoTracker:
         if P is None or dist(X, P) <= self.cfg.motion_gate(1):
             return False
         uv = self.projector.project(P[None])
+        dists = camera_distances(tuple(P.tolist()), self.right_centre)
         radii = []
         for v, vm in enumerate(t.views):
             R = t.radius_mm(v)
-            r = self.focal[v] * R / max(distance_to_camera(P, v, self._cameras), 1.0) if R else vm.radius
-            radii.append(r)
+            radii.append(self.focal[v] * R / max(dists[v], 1.0) if R else vm.radius)
         return still_there(images, (uv[0][0], uv[1][0]), radii, self.lut, t.views[0].bit)
 
     def _first_by_shading(self, t: MarkerTrack, held: list[str], images, scene: Scene) -> tuple | None:
