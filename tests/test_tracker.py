@@ -76,6 +76,27 @@ def test_a_hand_starting_off_from_rest_is_followed_out_of_its_windows(jump) -> N
     _check_at(res, moved, tol_px=0.25)
 
 
+def _hidden_beside(c: dict, name: str, fake: tuple, hand) -> list:
+    """Start-pose frames 0-3; ``name`` hidden at 4-13 while the look-alike disc ``fake``
+    shows from 6 on; [(frame, result)] of frames 4-15. The marker must not be tracked
+    while hidden, and must be tracked where it was drawn the frame it shows again."""
+    tk = _drawn_tracker()
+    for k in range(4):
+        tk.update(*drawn_pair(c, seed=k), hand)
+    out = []
+    for k in range(4, 16):
+        hidden = (name,) if k < 14 else ()
+        extra = [fake] if k >= 6 else []
+        res = tk.update(*drawn_pair(c, hidden=hidden, extra=extra, seed=k), hand)
+        if k < 14:
+            assert res[name].state != "tracked", k
+        else:
+            assert res[name].state == "tracked", k
+            assert np.hypot(*np.subtract(res[name].left.uv, c[name])) < 0.6
+        out.append((k, res))
+    return out
+
+
 def test_a_lookalike_outside_its_fingers_reach_is_never_taken_not_even_while_hidden() -> None:
     """Once the start pose gives the bases, the ring marker hides for ten frames while a
     disc of its colour and size shows 70 px beside the hand at the hand's depth (further
@@ -86,20 +107,38 @@ def test_a_lookalike_outside_its_fingers_reach_is_never_taken_not_even_while_hid
     hand = reach_from_start(tips)
     fake = ("ring", (c["ring"][0] - 90.0, c["ring"][1] + 10.0), 7, DEPTH)
     assert not hand.admits("ring", drawn_point(fake[1], DEPTH))  # the scene does what it says
-    tk = _drawn_tracker()
-    for k in range(4):
-        tk.update(*drawn_pair(c, seed=k), hand)
-    for k in range(4, 16):
-        hidden = ("ring",) if k < 14 else ()
-        extra = [fake] if 6 <= k < 16 else []
-        res = tk.update(*drawn_pair(c, hidden=hidden, extra=extra, seed=k), hand)
-        if k < 14:
-            assert res["ring"].state != "tracked", k
-            if res["ring"].xyz is not None:
-                assert np.linalg.norm(res["ring"].xyz - tips["ring"]) < 30.0, k
-        else:
-            assert res["ring"].state == "tracked", k
-            assert np.hypot(*np.subtract(res["ring"].left.uv, c["ring"])) < 0.6
+    for k, res in _hidden_beside(c, "ring", fake, hand):
+        if k < 14 and res["ring"].xyz is not None:
+            assert np.linalg.norm(res["ring"].xyz - tips["ring"]) < 30.0, k
+
+
+def test_a_thumb_lookalike_its_base_joint_cannot_swing_to_is_never_taken() -> None:
+    """The thumb hides for ten frames while a disc of its colour and size shows across the
+    hand at the hand's depth: within the thesis's shell about the thumb's base (u to 3 u),
+    but further round from the start pose's thumb direction than the thumb's base joint
+    swings. The thumb is never tracked there, and is tracked again the frame it shows."""
+    from handrecon.hand.reach import thumb_excess
+
+    c = layout()
+    tips = {n: drawn_point(p, DEPTH) for n, p in c.items()}
+    hand = reach_from_start(tips)
+    u = hand.model.phalanx_mm["thumb"]
+    to_h = hand.axes.T
+
+    def shell_and_cone(uv):
+        h = to_h @ (drawn_point(uv, DEPTH) - hand.bases["thumb"])
+        d = float(np.linalg.norm(h))
+        return max(0.0, d - 3 * u, u - d), hand.excess("thumb", drawn_point(uv, DEPTH))
+
+    # A place the shell allows that the cone does not, clear of the other markers.
+    spots = [(x, y) for x in range(60, 300, 4) for y in range(40, 230, 4)
+             if shell_and_cone((x, y))[0] == 0.0 and shell_and_cone((x, y))[1] > hand.allowance + 10.0
+             and min(np.hypot(x - p[0], y - p[1]) for p in c.values()) > 30.0]
+    assert spots  # the scene does what it says
+    spot = min(spots, key=lambda q: np.hypot(q[0] - c["thumb"][0], q[1] - c["thumb"][1]))
+    fake = ("thumb", spot, 7, DEPTH)
+    assert thumb_excess(u, 0.0, 3 * u, 0.0, (0.0, 1.0, 0.0), 60.0) == 0.0  # straight along its direction
+    _hidden_beside(c, "thumb", fake, hand)
 
 
 def test_a_lost_marker_is_searched_only_where_its_finger_reaches(monkeypatch) -> None:
