@@ -167,10 +167,9 @@ def _region_in_h(u: float, thumb: bool, allowance: float, config: ReachConfig,
         xs = (config.plane_mm + allowance) * np.array([-1.0, 0.0, 1.0])
         ys = zs = reach * g
     P = np.stack(np.meshgrid(xs, ys, zs, indexing="ij"), -1).reshape(-1, 3)
-    # HandReach.excess's test with the base at 0 and the identity for axes (x, y, z are
-    # the H coordinates themselves), for the whole grid at once: the grid changes with
-    # the allowance (the palm's uncertainty), so a moving hand makes it anew often.
-    x, y, z = P[:, 0], P[:, 1], P[:, 2]
+    # HandReach.excess's test with the base at 0 and the identity for axes (the grid's
+    # points are H coordinates themselves). The grid changes with the allowance (the
+    # palm's uncertainty), so a moving hand makes it anew often.
     if thumb:
         keep = np.array([thumb_excess(u, a, b, c, thumb_dir, config.thumb_cone_deg) <= allowance
                          for a, b, c in P.tolist()])
