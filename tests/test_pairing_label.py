@@ -101,7 +101,7 @@ def test_the_gates_by_hand_computed_cases() -> None:
     assert judge(t, _pair(tip), ok, scene, cfg) is None
 
 
-# The labelling's gates as plain Python before they were folded into label._Judge (one
+# The labelling's gates as plain Python before they were folded into label._costs (one
 # call a pair): kept as the reference the folded code must match to the last bit.
 def _ref_distance(X, view, scene):
     x, y, z = (float(c) for c in X)

@@ -18,6 +18,9 @@ from pathlib import Path
 from typing import Callable
 
 import numba
+from llvmlite import ir  # numba's own code generator
+from numba.core import types
+from numba.extending import intrinsic
 
 from handrecon.core.fileio import source_hash
 
@@ -70,3 +73,15 @@ def kernel(fn: Callable) -> Callable:
     """Compile ``fn`` (nopython, cached, releases the GIL: trackers may run side by side)."""
     return numba.njit(cache=bool(numba.config.CACHE_DIR), nogil=True, fastmath=False,
                       error_model="numpy")(fn)
+
+
+@intrinsic
+def fma(typingctx, a, b, c):
+    """a * b + c rounded once (LLVM's fma), for kernels only: the step of the matrix
+    products an FMA-using BLAS (OpenBLAS on this machine) makes under numpy's ``@``, so
+    that :func:`handrecon.stereo.reproject.triangulate_rows` gives numpy's bits there."""
+    def codegen(context, builder, signature, args):
+        d = ir.DoubleType()
+        fn = builder.module.declare_intrinsic("llvm.fma", [d], ir.FunctionType(d, [d, d, d]))
+        return builder.call(fn, args)
+    return types.float64(types.float64, types.float64, types.float64), codegen

@@ -111,7 +111,8 @@ class HandReach:
         return self.bases[finger] + P @ self.axes.T
 
 
-def thumb_excess(u: float, x: float, y: float, z: float, direction, cone_deg: float) -> float:
+def thumb_excess(u: float, x: float, y: float, z: float, direction: tuple[float, float, float],
+                 cone_deg: float) -> float:
     """mm by which a thumb tip at H coordinates (x, y, z) relative to its base lies outside
     its reachable set: the shell u <= d <= 3 u (thesis Fig. 3.11), and the cone its pose
     allows about ``direction`` (unit (3,), the start pose's straight thumb in H).
@@ -155,10 +156,11 @@ def _off_plane(in_plane: float, x: float, config: ReachConfig) -> float:
 
 @lru_cache(maxsize=64)
 def _region_in_h(u: float, thumb: bool, allowance: float, config: ReachConfig,
-                 thumb_dir: tuple[float, float, float] = (0.6, 0.8, 0.0), n: int = 9) -> np.ndarray:
+                 thumb_dir: tuple[float, float, float], n: int = 9) -> np.ndarray:
     """(K, 3) mm in H relative to the base: a grid over the box holding the reachable set
-    of a finger (phalanx ``u`` mm) with ``allowance`` mm of margin, kept where inside. The
-    set is fixed in the hand frame, so one grid serves every frame and pose."""
+    of a finger (phalanx ``u`` mm; the thumb's start direction ``thumb_dir``, unit, in H)
+    with ``allowance`` mm of margin, kept where inside. The set is fixed in the hand
+    frame, so one grid serves every frame and pose."""
     reach = 3.0 * u + allowance
     g = np.linspace(-1.0, 1.0, n)
     if thumb:

@@ -30,7 +30,7 @@ import numpy as np
 from handrecon.markers.blob_moments import saturation_sum, weighted_moments
 from handrecon.markers.circle_fit import fit_circle
 from handrecon.markers.colors import MarkerColor
-from handrecon.markers.limb import limb_fit
+from handrecon.markers.limb import MIN_BLOB_PX, limb_fit
 from handrecon.markers.look import Template
 from handrecon.markers.segment import blob_stats, hsv_boxes
 from handrecon.markers.window_blobs import (MAX_PICK, NEED_CAMSHIFT, NEED_ORDER, OI_COLS, OI_PICK, start_window,
@@ -45,7 +45,6 @@ _WHOLE_FOR = 30
 # OpenCV's mean shift compares the squared integer shift with round(eps^2): eps 1 stops
 # once the window stays put.
 CAMSHIFT_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 10, 1.0)
-_LIMB_MIN_AREA = 20  # px: a blob smaller has too short a limb to fit (limb_centres' bound)
 
 
 @dataclass(slots=True)
@@ -53,7 +52,7 @@ class ViewMarker:
     """What one marker's window following in one view remembers between frames.
 
     uv: (2,) raw px, its centre last frame (measured, or where it was predicted);
-    vel: (2,) px per frame; area: running blob area px while measured cleanly; missing:
+    vel: (vx, vy) px per frame; area: running blob area px while measured cleanly; missing:
     frames since its last clean measurement; the rest is the centre estimators' memory
     (circle-fit radius, last whole disc, last limb offset) and its kept look.
     """
@@ -61,7 +60,7 @@ class ViewMarker:
     name: str
     bit: int
     uv: np.ndarray | None = None
-    vel: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    vel: tuple[float, float] = (0.0, 0.0)
     area: float = 0.0
     missing: int = 0
     window: tuple[int, int, int, int] = (0, 0, 0, 0)
@@ -96,14 +95,15 @@ class ViewMarker:
 class Blob:
     """One measurement in one view.
 
-    uv: (2,) raw px, the ball's centre (on the limb where ``limb``); centroid: (x, y) raw px
+    uv: (2,) raw px, the ball's centre (on the limb where ``limb``; None only inside
+    :meth:`Detector.run`, between a blob's moments and its limb fit); centroid: (x, y) raw px
     of the saturation-weighted centroid; area: px; radius: px (the limb circle's where
     measured, else from the area, which a hidden part makes short); window: CAMSHIFT's
     (x, y, w, h) px; merged: ran into a look-alike of its colour; doubtful: a crescent
     with no measurable limb (no centre to trust).
     """
 
-    uv: np.ndarray
+    uv: np.ndarray | None
     centroid: tuple[float, float]
     area: float
     radius: float
@@ -451,7 +451,7 @@ class Detector:
             rows = []
             for w in group:
                 _, _, col, wd, h, cx0, cy0, cx1, cy1, area, x0, y0, u, v = w._job
-                if area >= _LIMB_MIN_AREA:
+                if area >= MIN_BLOB_PX:
                     # In the tile: the window's corner (x0, y0) is at (col, 0), and its part of
                     # the blob mask holds its blob alone, within the crop.
                     rows.append((col, 0, col + wd - 1, h - 1, u - x0 + col, v - y0, area,
@@ -460,7 +460,7 @@ class Detector:
             for w in group:
                 _, _, col, _, _, _, _, _, _, area, x0, y0, u, v = w._job
                 b, vm = w.blob, w.vm
-                c = next(fits) if area >= _LIMB_MIN_AREA else None
+                c = next(fits) if area >= MIN_BLOB_PX else None
                 whole = vm.whole_area
                 if c is not None and c[2] == c[2] and not c[2] * c[2] < 0.55 * whole / math.pi:
                     x, y = c[0] - col + x0, c[1] + y0

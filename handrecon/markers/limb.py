@@ -46,6 +46,7 @@ FULL_CONTRAST = 40.0  # BGR levels |M - B| at which a ray gets full weight
 MIN_CONTRAST = 20.0   # BGR levels: below this a ray's edge is not measurable
 ROUNDS = 3            # reweighting rounds of the circle fit
 MIN_RAYS = 8          # rays with a measurable limb needed for a centre
+MIN_BLOB_PX = 20      # a blob smaller has too short a limb to fit
 
 _ANG = np.arange(N_RAYS) * (2 * np.pi / N_RAYS)
 _DX = np.cos(_ANG).astype(np.float32)  # (K,) ray directions
@@ -309,7 +310,7 @@ def limb_centres(bgr: np.ndarray, items: list[Item]) -> list[tuple[float, float,
     idx, rows, cols = [], [], []
     for i, ((x0, y0, x1, y1), blob, (ox, oy), (sx, sy)) in enumerate(items):
         a = cv2.countNonZero(blob)
-        if a >= 20:
+        if a >= MIN_BLOB_PX:
             idx.append(i)
             bh, bw = blob.shape
             rows.append((x0, y0, x1 - 1, y1 - 1, sx, sy, a, ox, oy, ox + bw - 1, oy + bh - 1))

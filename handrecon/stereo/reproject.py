@@ -10,10 +10,7 @@ rectified ones, as returned by ``cv2.stereoRectify``).
 from __future__ import annotations
 
 import numpy as np
-from llvmlite import ir
-from numba.core import types
-from numba.extending import intrinsic
-
+from handrecon.core.jit import fma as _fma
 from handrecon.core.jit import kernel
 
 
@@ -47,17 +44,6 @@ def reproject(uv_left: np.ndarray, uv_right: np.ndarray, Q: np.ndarray, R1: np.n
     rect[bad] = np.nan
     # Row vectors: p_cam = R1^T p_rect  <=>  p_cam^T = p_rect^T R1.
     return rect @ R
-
-
-@intrinsic
-def _fma(typingctx, a, b, c):
-    """a * b + c rounded once (LLVM's fma): the step of the matrix products numpy's BLAS
-    makes, so that :func:`triangulate_rows` gives :func:`reproject`'s bits."""
-    def codegen(context, builder, signature, args):
-        d = ir.DoubleType()
-        fn = builder.module.declare_intrinsic("llvm.fma", [d], ir.FunctionType(d, [d, d, d]))
-        return builder.call(fn, args)
-    return types.float64(types.float64, types.float64, types.float64), codegen
 
 
 @kernel

@@ -4,13 +4,17 @@ A marker is one ball in one place. When its windows stop measuring it because it
 ran into a region of its own colour (a red ball before a red cup), the ball is most
 likely still inside that region, and a clean ball of its colour found elsewhere by the
 search is a second object of its colour (another ball, a fruit, a poster) that the hand
-may well allow: the thumb's reachable set spans most of the hand. Taking it would track
+may well allow: the thumb's reachable set spans much of the hand. Taking it would track
 the marker on that object for as long as the object stays in view. So a search's find
 that lies further from the marker's expected place than a marker moves in one frame is
-not taken while that place still shows the marker's colour in both views (over at least
-half the disc the ball would cover there). A marker that moved away, or that something
-of another colour hides, leaves no colour at its place and is taken wherever the hand
-allows it.
+not taken while that place, still inside its finger's reach, shows the marker's colour
+in both views (over at least half the disc the ball would cover there).
+
+A marker that moved away, or that something of another colour hides, leaves no colour
+at its place and is taken wherever the hand allows it; so is one whose place the hand
+has moved away from. What this costs: a marker lost inside a region of its colour that
+then leaves it, the hand holding still, is not found by the search elsewhere while that
+region stays in view.
 """
 
 from __future__ import annotations
@@ -46,7 +50,8 @@ def colour_cover(bgr: np.ndarray, uv: tuple[float, float], r: float, lut: np.nda
     return float((passed[disc] > 0).sum()) / n if n else 0.0
 
 
-def still_there(images, uvs, radii, lut: np.ndarray, bit: int) -> bool:
+def still_there(images: tuple[np.ndarray, np.ndarray], uvs, radii: list[float], lut: np.ndarray,
+                bit: int) -> bool:
     """Whether both views still show the marker's colour where it was expected: ``uvs``
     per view (x, y) raw px, ``radii`` per view its expected radius px there."""
     return all(colour_cover(images[v], uvs[v], radii[v], lut, bit) >= COVER for v in (0, 1))

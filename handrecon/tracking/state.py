@@ -147,7 +147,7 @@ class StereoMarker:
         return self.state == "tracked"
 
 
-def damped(vel) -> tuple[float, float, float]:
+def damped(vel: tuple[float, float, float]) -> tuple[float, float, float]:
     """A hidden marker's velocity (three floats, mm per frame) damped for one frame."""
     vx, vy, vz = vel
     return 0.8 * vx, 0.8 * vy, 0.8 * vz

@@ -434,18 +434,23 @@ class StereoTracker:
                     continue
                 pair = (b, hit) if v == 0 else (hit, b)
                 d = self._judge_one(t, pair[0], pair[1], scene, "look")
-                if d is not None and not self._still_elsewhere(t, d[3].xyz, images):
+                if d is not None and self._still_elsewhere(t, d[3].xyz, images, scene):
+                    scene.others.pop(t.name, None)  # refused: it holds no place
+                    continue
+                if d is not None:
                     return d
         return None
 
-    def _still_elsewhere(self, t: MarkerTrack, X, images) -> bool:
+    def _still_elsewhere(self, t: MarkerTrack, X, images, scene: Scene) -> bool:
         """Whether a search's find at ``X`` (3,) mm is further from the marker's expected
-        place than it moves in a frame while that place still shows its colour in both
-        views (:mod:`.persistence`: the marker is likely inside a region of its colour
-        there, and the find a second object of its colour)."""
+        place than it moves in a frame while that place, still inside its finger's reach,
+        shows its colour in both views (:mod:`.persistence`: the marker is likely inside a
+        region of its colour there, and the find a second object of its colour)."""
         P = t.predicted() if t.seen else None
         if P is None or dist(X, P) <= self.cfg.motion_gate(1):
             return False
+        if hand_excess(t.name, P, scene, self.cfg) is None:
+            return False  # the hand has moved on from there: the marker cannot be there
         uv = self.projector.project(P[None])
         dists = camera_distances(tuple(P.tolist()), self.right_centre)
         radii = []
@@ -611,9 +616,11 @@ class StereoTracker:
             pairs = pair_candidates(self.rect.left(bl.uv[None]), rr, self.Q, self.R1, self.cfg.row_tol + 1.5,
                                     self.sign, extra)
             best = best_pair(self.tracks[n], pairs, [bl], [br], scene, self.cfg)
-            if best is not None and not self._still_elsewhere(self.tracks[n], best[0].xyz, images):
+            if best is not None and not self._still_elsewhere(self.tracks[n], best[0].xyz, images, scene):
                 out[n] = ("pair", bl, br, best[0], "search")
                 scene.others[n] = best[0].xyz
+            else:
+                scene.others.pop(n, None)  # the search's find, not taken: it holds no place
         return out
 
     # ------------------------------------------------------------------ following
