@@ -30,6 +30,7 @@ import time
 from pathlib import Path
 
 from handrecon.evaluate.matrix import diagnose, misses, reanalyse, run_scenario, scenarios, table
+from handrecon.evaluate.matrix_scenarios import reseeded
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -40,6 +41,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--group", choices=("base", "realism"), default=None,
                     help="only the original scenarios (base) or the realism ones")
     ap.add_argument("--only", default="", help="comma-separated scenario names")
+    ap.add_argument("--seed-offset", type=int, default=0,
+                    help="render every chosen scenario anew with its seeds moved by this much (name_sN)")
     ap.add_argument("--list", action="store_true", help="list the scenarios and exit")
     ap.add_argument("--table-only", action="store_true", help="print the table from stored results")
     ap.add_argument("--reanalyse", action="store_true",
@@ -53,6 +56,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"unknown scenario(s): {', '.join(unknown)}", file=sys.stderr)
             return 2
         scns = [s for s in scenarios() if s.name in want]
+    if args.seed_offset:
+        scns = [reseeded(s, args.seed_offset) for s in scns]
     if args.list:
         for s in scns:
             print(f"{s.name:18s} [{s.group}] {s.note}  rig={s.rig_kwargs()}"

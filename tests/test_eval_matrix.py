@@ -150,3 +150,21 @@ def test_a_render_is_reused_only_by_the_rendering_code_that_made_it(tmp_path):
     photo.write_bytes(photo.read_bytes() + b"\0")
     assert renderer_version(tmp_path) != before
     assert renderer_version() in scenarios(quick=True)[0].stamp()
+
+
+def test_a_reseeded_scenario_moves_every_seed_and_nothing_else() -> None:
+    from dataclasses import replace
+
+    from handrecon.evaluate.matrix_scenarios import realism_scenarios, reseeded
+
+    for s in realism_scenarios():
+        r = reseeded(s, 100)
+        assert r.name == f"{s.name}_s100" and r.reference is None and r.group == s.group
+        assert r.spec.seed == s.spec.seed + 100
+        for key in ("background", "lookalikes", "palm_motion"):
+            a, b = getattr(s.spec, key), getattr(r.spec, key)
+            assert (a is None) == (b is None)
+            if a is not None:
+                assert b.seed == a.seed + 100 and replace(b, seed=a.seed) == a
+        back = {"seed": s.spec.seed, **{k: getattr(s.spec, k) for k in ("background", "lookalikes", "palm_motion")}}
+        assert replace(r.spec, **back) == s.spec  # nothing but the seeds moved

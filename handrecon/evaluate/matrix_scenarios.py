@@ -173,6 +173,23 @@ def realism_scenarios() -> list[Scenario]:
     ]
 
 
+def reseeded(scn: Scenario, offset: int) -> Scenario:
+    """``scn`` rendered anew with every seed moved by ``offset`` (the rig's jitter, the
+    photo's crop, the look-alikes' places, the motions; named ``<name>_s<offset>``): the
+    same conditions in takes no figure was looked at on. Its reference, if any, is
+    dropped (the reference's re-render is another take)."""
+    sp = scn.spec
+    kw: dict = {"seed": sp.seed + offset}
+    for key in ("background", "lookalikes", "palm_motion"):
+        part = getattr(sp, key)
+        if part is not None and hasattr(part, "seed"):
+            kw[key] = replace(part, seed=part.seed + offset)
+    rig = dict(scn.rig)
+    if "seed" in rig:
+        rig["seed"] = rig["seed"] + offset
+    return replace(scn, name=f"{scn.name}_s{offset}", spec=replace(sp, **kw), rig=rig, reference=None)
+
+
 QUICK = ("default", "warm", "moving", "photo_market", "late50", "palm_move_1")
 
 
