@@ -25,6 +25,9 @@ import cv2
 import numpy as np
 
 from handrecon.markers.segment import gate_bits
+from handrecon.tracking.label import Scene, dist, hand_excess
+from handrecon.tracking.projection import RawProjector
+from handrecon.tracking.state import MarkerTrack, TrackerConfig, camera_distances
 
 # The share of the ball's disc that must show its colour for the place to count as still
 # holding it (half: the ball partly behind its own finger, or its rim blurred, still does).
@@ -55,3 +58,31 @@ def still_there(images: tuple[np.ndarray, np.ndarray], uvs, radii: list[float], 
     """Whether both views still show the marker's colour where it was expected: ``uvs``
     per view (x, y) raw px, ``radii`` per view its expected radius px there."""
     return all(colour_cover(images[v], uvs[v], radii[v], lut, bit) >= COVER for v in (0, 1))
+
+
+class ColourPersistence:
+    """The check for one tracker: its raw projection of both views, focal lengths (px),
+    the right camera's centre (mm, left camera frame), colour gates (``lut``, one plane
+    per marker) and settings."""
+
+    def __init__(self, projector: RawProjector, focal: tuple[float, float],
+                 right_centre: tuple[float, float, float], lut: np.ndarray, cfg: TrackerConfig) -> None:
+        self.projector, self.focal, self.right_centre, self.lut, self.cfg = projector, focal, right_centre, lut, cfg
+
+    def elsewhere(self, t: MarkerTrack, X, images, scene: Scene) -> bool:
+        """Whether a search's find at ``X`` (3,) mm is further from marker ``t``'s expected
+        place than it moves in a frame while that place, still inside its finger's reach,
+        shows its colour in both (H, W, 3) BGR ``images``: the marker is likely inside a
+        region of its colour there, and the find a second object of its colour."""
+        P = t.predicted() if t.seen else None
+        if P is None or dist(X, P) <= self.cfg.motion_gate(1):
+            return False
+        if hand_excess(t.name, P, scene, self.cfg) is None:
+            return False  # the hand has moved on from there: the marker cannot be there
+        uv = self.projector.project(P[None])
+        dists = camera_distances(tuple(P.tolist()), self.right_centre)
+        radii = []
+        for v, vm in enumerate(t.views):
+            R = t.radius_mm(v)
+            radii.append(self.focal[v] * R / max(dists[v], 1.0) if R else vm.radius)
+        return still_there(images, (uv[0][0], uv[1][0]), radii, self.lut, t.views[0].bit)

@@ -44,7 +44,7 @@ from handrecon.stereo.time_align import warm_up as sync_warm_up
 from handrecon.tracking.label import (Scene, best_pair, dist, hand_excess, size_error,
                                       window_candidates)
 from handrecon.tracking.look_recovery import find_by_look, find_near_prediction, find_on_row, looks_like
-from handrecon.tracking.persistence import still_there
+from handrecon.tracking.persistence import ColourPersistence
 from handrecon.tracking.projection import RawProjector, warm_up as _warm_projection
 from handrecon.tracking.search import as_blob, project_region, rectified, region_points, row_bands, warm_up as _warm_search
 from handrecon.tracking.shading_search import ball_by_shading
@@ -86,6 +86,7 @@ class StereoTracker:
         self.focal = (float(rect.K1[0, 0]), float(rect.K2[0, 0]))
         b = -float(rect.P2[0, 3]) / float(rect.P2[0, 0])  # the right camera's x in the rectified frame
         self.right_centre = tuple((np.array([b, 0.0, 0.0]) @ self.R1).tolist())
+        self.persistence = ColourPersistence(self.projector, self.focal, self.right_centre, self.lut, self.cfg)
         self.seeds = seeds_of(model)
         # Each marker's right-view observations over time (rectified px), to move a right
         # observation to the left frame's capture time (free-running cameras).
@@ -434,30 +435,12 @@ class StereoTracker:
                     continue
                 pair = (b, hit) if v == 0 else (hit, b)
                 d = self._judge_one(t, pair[0], pair[1], scene, "look")
-                if d is not None and self._still_elsewhere(t, d[3].xyz, images, scene):
+                if d is not None and self.persistence.elsewhere(t, d[3].xyz, images, scene):
                     scene.others.pop(t.name, None)  # refused: it holds no place
                     continue
                 if d is not None:
                     return d
         return None
-
-    def _still_elsewhere(self, t: MarkerTrack, X, images, scene: Scene) -> bool:
-        """Whether a search's find at ``X`` (3,) mm is further from the marker's expected
-        place than it moves in a frame while that place, still inside its finger's reach,
-        shows its colour in both views (:mod:`.persistence`: the marker is likely inside a
-        region of its colour there, and the find a second object of its colour)."""
-        P = t.predicted() if t.seen else None
-        if P is None or dist(X, P) <= self.cfg.motion_gate(1):
-            return False
-        if hand_excess(t.name, P, scene, self.cfg) is None:
-            return False  # the hand has moved on from there: the marker cannot be there
-        uv = self.projector.project(P[None])
-        dists = camera_distances(tuple(P.tolist()), self.right_centre)
-        radii = []
-        for v, vm in enumerate(t.views):
-            R = t.radius_mm(v)
-            radii.append(self.focal[v] * R / max(dists[v], 1.0) if R else vm.radius)
-        return still_there(images, (uv[0][0], uv[1][0]), radii, self.lut, t.views[0].bit)
 
     def _first_by_shading(self, t: MarkerTrack, held: list[str], images, scene: Scene) -> tuple | None:
         """A marker never seen yet that no blob search took out (in front of an object of
@@ -616,7 +599,7 @@ class StereoTracker:
             pairs = pair_candidates(self.rect.left(bl.uv[None]), rr, self.Q, self.R1, self.cfg.row_tol + 1.5,
                                     self.sign, extra)
             best = best_pair(self.tracks[n], pairs, [bl], [br], scene, self.cfg)
-            if best is not None and not self._still_elsewhere(self.tracks[n], best[0].xyz, images, scene):
+            if best is not None and not self.persistence.elsewhere(self.tracks[n], best[0].xyz, images, scene):
                 out[n] = ("pair", bl, br, best[0], "search")
                 scene.others[n] = best[0].xyz
             else:
