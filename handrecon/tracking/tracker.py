@@ -784,7 +784,6 @@ def warm_up() -> None:
     (:mod:`handrecon.core.jit`), on a tiny scene with the array types and layouts tracking
     passes, so that the first frames of a run do not pay for it."""
     from handrecon.markers.blob_moments import saturation_sum, weighted_moments
-    from handrecon.markers.limb import limb_centres
     from handrecon.markers.segment import forward_neighbour_filter
     from handrecon.markers.window_gate import gate_windows
 
@@ -797,7 +796,7 @@ def warm_up() -> None:
                               for v in views], 2)
     g = gated[0][0]
     blob = np.ascontiguousarray(g.clean)
-    limb_centres(g.tile, [((g.col, 0, g.col + blob.shape[1], blob.shape[0]), blob, (g.col, 0), (22.0, 22.0))])
+    # (The limb fit's kernels are the detection pass', compiled by Detector.warm_up.)
     sat = g.hsv[:, :, 1]
     lut = np.arange(256, dtype=np.uint8)
     for b in (blob, g.clean[:, :]):  # a blob is a crop of the mask, or a fresh array
