@@ -34,6 +34,20 @@ def _interrupted(detail: str = "") -> int:
     return EXIT_INTERRUPTED
 
 
+def _from_interrupt(exc: BaseException) -> bool:
+    """Whether ``exc`` was caused by Ctrl-C: a KeyboardInterrupt raised while a C function
+    ran (a signal handler runs between any two calls) reaches Python as that function's
+    SystemError, with the interrupt as its cause."""
+    seen = set()
+    e: BaseException | None = exc
+    while e is not None and id(e) not in seen:
+        if isinstance(e, KeyboardInterrupt):
+            return True
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return False
+
+
 def _glob_hint(args: list[str]) -> str | None:
     """A hint when the shell expanded an unquoted glob into several file names after one
     option (``--left calib/left*.png`` -> ``--left calib/left01.png calib/left02.png ...``)."""
@@ -94,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
         if callable(getattr(exc, "show", None)) and hasattr(exc, "exit_code"):
             print(_usage_line(exc, args), file=sys.stderr)
             return int(exc.exit_code)
-        if type(exc).__name__ == "Abort":
+        if type(exc).__name__ == "Abort" or _from_interrupt(exc):
             return _interrupted()
         if os.environ.get("HANDRECON_DEBUG"):
             raise
