@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from handrecon.markers.detect import ViewMarker, clip_box
 from handrecon.tracking.state import MarkerTrack, TrackerConfig
@@ -69,3 +70,10 @@ def test_expected_areas_are_the_learnt_ball_at_each_cameras_distance():
             d = float(np.linalg.norm(X - (np.array(right) if v else 0.0)))
             r = focal[v] * R / max(d, 1.0)
             assert math.isclose(vm.expect_area, math.pi * r * r, rel_tol=1e-12)
+
+
+def test_a_view_markers_radius_is_that_of_a_disc_of_its_area_at_least_two_px():
+    # Closed form: a disc of area a has radius sqrt(a / pi); areas under 1 px count as 1.
+    for area, want in ((0.0, 2.0), (-5.0, 2.0), (4 * math.pi, 2.0), (4 * math.pi * 1.0001, 2.0 * math.sqrt(1.0001)),
+                       (100 * math.pi, 10.0), (2500.0, math.sqrt(2500.0 / math.pi))):
+        assert ViewMarker("a", 0, area=area).radius == pytest.approx(want, rel=1e-12)

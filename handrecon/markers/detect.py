@@ -79,7 +79,11 @@ class ViewMarker:
     @property
     def radius(self) -> float:
         """Its radius in px from the running area (at least 2 px)."""
-        return max(2.0, math.sqrt(max(self.area, 1.0) / math.pi))
+        # max() as conditionals (the first of equal values, NaN kept as max keeps it): read
+        # some thirty times a pair, and the builtin's call costs more than the arithmetic.
+        a = self.area
+        r = math.sqrt((1.0 if a < 1.0 else a) / math.pi)
+        return r if r > 2.0 else 2.0
 
     @property
     def whole_area(self) -> float:
