@@ -111,6 +111,8 @@ class HandSolver:
         self._start_checked: tuple[PalmPose | None, bool] = (None, False)
         self._bases_h: tuple[dict | None, np.ndarray] = (None, np.zeros((5, 3)))  # self.bases as (5, 3) mm
         self._u = np.array([model.phalanx_mm[f] for f in FINGERS], dtype=float)
+        self._args: tuple = (None, ())  # (model, the kernel's scalars from it)
+        self._info = np.zeros((5, 6))  # _solve_fingers' per-finger report, reused
         warm_up()
 
     @property
@@ -154,8 +156,38 @@ class HandSolver:
         measured this frame (default: all given); the others (predicted positions) are
         posed but do not move the palm.
         """
-        pts = {f: _as_point(tips.get(f)) for f in FINGERS}
-        marks = {n: _as_point((palm_markers or {}).get(n)) for n in self.model.palm_markers}
+        # One pass over the fingers: each tip checked (the tracker's own (3,) float64
+        # points on Python floats, several times cheaper than np.isfinite on a 3-vector),
+        # and the (5, 3) rows the palm and the fingers' kernels take (NaN where missing;
+        # ``used``: also NaN where the tip was predicted, not measured).
+        pts: dict[str, np.ndarray | None] = {}
+        flat: list[float] = []
+        used_flat: list[float] | None = None
+        key = []
+        for i, f in enumerate(FINGERS):
+            p = tips.get(f)
+            if type(p) is np.ndarray and p.shape == (3,) and p.dtype == np.float64:
+                xyz = p.tolist()
+                x, y, z = xyz
+                # x - x is 0.0 exactly for a finite x, NaN for inf or NaN.
+                if (x - x) + (y - y) + (z - z) != 0.0:
+                    p = xyz = None
+            else:
+                p = _as_point(p)
+                xyz = p.tolist() if p is not None else None
+            pts[f] = p
+            key.append(p is not None)
+            flat.extend(xyz or _NAN3)
+            if measured is not None and p is not None and f not in measured and used_flat is None:
+                used_flat = flat[:-3] + list(_NAN3)
+            elif used_flat is not None:
+                used_flat.extend(xyz if (xyz is not None and f in measured) else _NAN3)
+        names = self.model.palm_markers
+        if names:
+            pm = palm_markers or {}
+            marks = {n: _as_point(pm.get(n)) for n in names}
+        else:
+            marks = {}
         dt = None
         if t is not None and self._last_t is not None:
             dt = float(t) - self._last_t
@@ -164,7 +196,7 @@ class HandSolver:
         n_need = self.model.start_frames
         started = self.bases is None  # this frame completes the start pose: the palm is at it
         if started:
-            if all(p is not None for p in pts.values()):
+            if all(key):
                 self._window.append((pts, marks))
             still = self._still_frames() if len(self._window) == n_need else None
             if still is None:
@@ -179,20 +211,19 @@ class HandSolver:
                                 flags={f: "not initialised" for f in FINGERS})
             self.initialise_from_tips({f: np.mean([w[f] for w, _ in still], axis=0) for f in FINGERS},
                                       _start_markers([mk for _, mk in still]))
-        # All tips as one (5, 3) array, NaN rows where missing: what the palm and the
-        # fingers' kernels take.
-        tips5 = np.array([p if p is not None else _NAN3 for p in pts.values()])
+        tips5 = np.array(flat).reshape(5, 3)
         if self.palm_mode == "track" and not started:
-            used = tips5
-            if measured is not None and not all(f in measured for f, p in pts.items() if p is not None):
-                used = np.array([p if (p is not None and f in measured) else _NAN3 for f, p in pts.items()])
+            used = tips5 if used_flat is None else np.array(used_flat).reshape(5, 3)
             names = self.palm.marker_names
-            mk = [marks.get(n) for n in names]
-            palm = self.palm.update_points(used, np.array([p if p is not None else _NAN3 for p in mk]).reshape(-1, 3)
-                                           if names else _NO_MARKS, sum(1 for p in mk if p is not None), dt)
+            if names:
+                mk = [marks.get(n) for n in names]
+                palm = self.palm.update_points(used, np.array([p if p is not None else _NAN3 for p in mk]),
+                                               sum(1 for p in mk if p is not None), dt)
+            else:
+                palm = self.palm.update_points(used, _NO_MARKS, 0, dt)
         else:
             palm = self.palm.pose
-        return self._solve(pts, tips5, palm)
+        return self._solve(pts, tips5, palm, tuple(key))
 
     def _still_frames(self) -> list[tuple[dict[str, np.ndarray], dict[str, np.ndarray]]] | None:
         """The window's frames that hold the start pose, or None if too few do.
@@ -207,40 +238,43 @@ class HandSolver:
         allowed = len(self._window) // 5
         return still if len(still) >= len(self._window) - allowed else None
 
-    def _solve(self, pts: dict[str, np.ndarray | None], tips5: np.ndarray, palm: PalmPose | None) -> HandPose:
+    def _solve(self, pts: dict[str, np.ndarray | None], tips5: np.ndarray, palm: PalmPose | None,
+               key: tuple[bool, ...]) -> HandPose:
         """All fingers' joints for the tips ``pts`` (finger -> (3,) mm camera frame or None;
-        tips5: the same as (5, 3), NaN rows for None) under the palm's pose."""
+        tips5: the same as (5, 3), NaN rows for None; key: which are not None, FINGERS
+        order) under the palm's pose."""
         # The live loop's hot path: the seen tips go to the start pose in one call (none
         # when the palm has not moved), all five fingers are solved in one compiled call,
         # and their joints come back to the palm in one more.
-        m = self.model
         assert self.bases is not None
-        seen = [f for f, p in pts.items() if p is not None]
-        if seen and self.method not in _METHOD_CODES:
-            return self._solve_each(pts, palm, seen)
-        key = tuple(p is not None for p in pts.values())
+        any_seen = any(key)
+        method = _METHOD_CODES.get(self.method)
+        if any_seen and method is None:
+            return self._solve_each(pts, palm, [f for f, p in pts.items() if p is not None])
         mask = self._masks.get(key)
         if mask is None:
             mask = self._masks[key] = np.array(key)
-        moved = bool(seen) and palm is not None and self.palm_mode == "track" and not self._is_start(palm)
+        moved = any_seen and palm is not None and self.palm_mode == "track" and not self._is_start(palm)
         if moved:
             tips5 = np.full((5, 3), math.nan)
-            tips5[mask] = palm.to_start(np.array([pts[f] for f in seen]))
+            tips5[mask] = palm.to_start(np.array([p for p in pts.values() if p is not None]))
         if self._bases_h[0] is not self.bases:
             self._bases_h = (self.bases, np.array([self.bases[f] for f in FINGERS], dtype=float).reshape(5, 3))
-        joints = np.empty((5, 4, 3))
-        info = np.zeros((5, 6))
-        max_iter = max(1, int(m.max_iterations))
-        if seen:
+        m = self.model
+        if self._args[0] is not m:
             c0, c1, c2 = m.coupling
-            _solve_fingers(tips5, mask, self._bases_h[1], self._u, c0, c1, c2, float(m.dift), max_iter,
-                           _METHOD_CODES[self.method], joints, info)
-        if moved:
-            moved_joints = palm.apply(joints[mask])
+            self._args = (m, (float(c0), float(c1), float(c2), float(m.dift), max(1, int(m.max_iterations))))
+        c0, c1, c2, dift, max_iter = self._args[1]
+        joints = np.empty((5, 4, 3))  # fresh each frame: the pose's joints are views of it
+        info = self._info  # only the seen fingers' rows are written, and read
+        if any_seen:
+            _solve_fingers(tips5, mask, self._bases_h[1], self._u, c0, c1, c2, dift, max_iter,
+                           method, joints, info)
+        # moved: the seen fingers' (4, 3) joints back at the palm, in FINGERS order.
+        rows = iter(palm.apply(joints[mask])) if moved else None
         clamped, iterations, flags, out = {}, {}, {}, {}
-        i = 0
-        for f, (cl, iters, code, finite, tA, tB) in zip(FINGERS, info.tolist()):
-            if pts[f] is None:
+        for i, f, seen, (cl, iters, code, finite, tA, tB) in zip(range(5), FINGERS, key, info.tolist()):
+            if not seen:
                 clamped[f], iterations[f], flags[f], out[f] = False, 0, "not tracked", None
                 continue
             clamped[f], iterations[f] = cl != 0.0, int(iters)
@@ -249,9 +283,9 @@ class HandSolver:
             elif f == "thumb":
                 flags[f] = AT_BASE_FLAG
             else:
-                flags[f] = _flag_text(int(code), tA, tB, *m.coupling, max_iter)
-            out[f] = (moved_joints[i] if moved else joints[FINGERS.index(f)]) if finite else None
-            i += 1
+                flags[f] = _flag_text(int(code), tA, tB, c0, c1, c2, max_iter)
+            j = next(rows) if moved else joints[i]
+            out[f] = j if finite else None
         return HandPose(True, "ready", out, clamped, iterations, flags, palm)
 
     def _is_start(self, palm: PalmPose) -> bool:
