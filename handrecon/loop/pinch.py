@@ -81,30 +81,35 @@ class PinchDetector:
         c = self.config
         thumb = xyz.get("thumb")
         pts = [xyz.get(f) for f in PINCH_FINGERS]
-        # Every finger's offset from the thumb in one array step; each gap's length is
-        # ``np.linalg.norm``'s own (the square root of the offset's dot product with itself,
-        # whose rounding a sum of squares in Python would not repeat).
-        seen = [p for p in pts if p is not None] if thumb is not None else []
-        offsets = iter(np.array(seen, float) - np.asarray(thumb, float) if seen else ())
-        state = PinchState(active={}, gap_mm={})
+        # Every finger's offset from the thumb, and its squared length, in one array step
+        # each: np.vecdot takes each row's dot product as ``d.dot(d)`` does (the same BLAS
+        # dot per row), so each gap is ``np.linalg.norm``'s own, the square root of that
+        # (whose rounding a sum of squares in Python would not repeat).
+        seen = [p for p in pts if p is not None] if thumb is not None else None
+        if seen:
+            d = np.array(seen, float) - np.asarray(thumb, float)
+            lengths = iter(np.vecdot(d, d).tolist())
+        else:
+            lengths = None
+        active, gaps, started, ended = {}, {}, [], []
+        unseen = self._unseen_since
         for f, p in zip(PINCH_FINGERS, pts):
             was = self.active[f]
-            if thumb is None or p is None:
-                state.gap_mm[f] = None
-                since = self._unseen_since[f]
+            if lengths is None or p is None:
+                gaps[f] = None
+                since = unseen[f]
                 if since is None:
-                    self._unseen_since[f] = since = t
+                    unseen[f] = since = t
                 now = was and (t - since) <= c.hold_s
             else:
-                self._unseen_since[f] = None
-                d = next(offsets)
-                gap = math.sqrt(d.dot(d)) - 2.0 * c.marker_radius_mm
-                state.gap_mm[f] = gap
+                unseen[f] = None
+                gap = math.sqrt(next(lengths)) - 2.0 * c.marker_radius_mm
+                gaps[f] = gap
                 now = gap < c.start_mm or (was and gap <= c.end_mm)
             if now and not was:
-                state.started.append(f)
+                started.append(f)
             elif was and not now:
-                state.ended.append(f)
+                ended.append(f)
             self.active[f] = now
-            state.active[f] = now
-        return state
+            active[f] = now
+        return PinchState(active, gaps, started, ended)

@@ -130,26 +130,25 @@ class Pipeline:
                            else MarkerResult("lost"))
                        for f in FINGERS}
             t0 = time.perf_counter()
-            pose = self._articulate(markers, {}, t)
+            pose, xyz = self._articulate(markers, {}, t)
             timings["ik"] = time.perf_counter() - t0
             return self._finish(FrameResult(pair.index, t, markers, pose, timings, broken=True,
-                                            raw_xyz=self._last_raw))
+                                            raw_xyz=self._last_raw), xyz)
 
         t0 = time.perf_counter()
         timing = self.sync.pair(pair.left.timestamp, pair.right.timestamp, pair.timed)
         obs = self.tracker.update(pair.left.image, pair.right.image, self._hand_reach(), timing)
         self.sync.observe(self.tracker.offset_rows)
         t1 = time.perf_counter()
-        markers = self._results(obs)
-        palm = {n: markers.pop(n) for n in self.solver.model.palm_markers if n in markers}
+        markers, palm = self._results(obs)
         raw = self._smooth(markers, t)
         t2 = time.perf_counter()
-        pose = self._articulate(markers, palm, t)
+        pose, xyz = self._articulate(markers, palm, t)
         t3 = time.perf_counter()
-        timings.update({"markers": t1 - t0, "3d": t2 - t1, "ik": t3 - t2})
+        timings["markers"], timings["3d"], timings["ik"] = t1 - t0, t2 - t1, t3 - t2
         self._last_markers = markers
         return self._finish(FrameResult(pair.index, t, markers, pose, timings, raw_xyz=raw,
-                                        palm_markers=palm, dt_right=timing.dt_right))
+                                        palm_markers=palm, dt_right=timing.dt_right), xyz)
 
     def _smooth(self, markers: dict[str, MarkerResult], t: float) -> dict[str, np.ndarray | None] | None:
         """Replace the markers' xyz by the filtered ones (in place); the raw ones, or None."""
@@ -162,10 +161,10 @@ class Pipeline:
         self._last_raw = raw
         return raw
 
-    def _finish(self, res: FrameResult) -> FrameResult:
+    def _finish(self, res: FrameResult, xyz: dict[str, np.ndarray | None]) -> FrameResult:
+        """The pinch states from ``xyz`` (finger -> (3,) mm, None where lost)."""
         if self.pinch is not None:
-            res.pinch = self.pinch.update({f: (m.xyz if m.state != "lost" else None)
-                                           for f, m in res.markers.items()}, res.t)
+            res.pinch = self.pinch.update(xyz, res.t)
         return res
 
     def _hand_reach(self) -> HandReach | None:
@@ -189,26 +188,39 @@ class Pipeline:
         self._reach_pose = pose
         return self._reach
 
-    def _results(self, obs: dict[str, StereoMarker]) -> dict[str, MarkerResult]:
-        """Every finger's marker, and each palm marker the tracker reported."""
-        palm_names = tuple(n for n in self.solver.model.palm_markers if n in obs)
+    def _results(self, obs: dict[str, StereoMarker]) -> tuple[dict[str, MarkerResult], dict[str, MarkerResult]]:
+        """Every finger's marker; each palm marker the tracker reported (hand.yaml's order)."""
         out = {}
-        for f in FINGERS + palm_names:
+        for f in FINGERS:
             o = obs.get(f)
-            if o is None or o.state == "lost" or o.xyz is None:
-                out[f] = MarkerResult("lost")
-                continue
-            out[f] = MarkerResult(o.state, o.uv_left, o.uv_right, o.xyz, o.left.uv, o.left.window)
-        return out
+            out[f] = (MarkerResult("lost") if o is None or o.state == "lost" or o.xyz is None
+                      else MarkerResult(o.state, o.uv_left, o.uv_right, o.xyz, o.left.uv, o.left.window))
+        palm = {}
+        for n in self.solver.model.palm_markers:
+            o = obs.get(n)
+            if o is not None:
+                palm[n] = (MarkerResult("lost") if o.state == "lost" or o.xyz is None
+                           else MarkerResult(o.state, o.uv_left, o.uv_right, o.xyz, o.left.uv, o.left.window))
+        return out, palm
 
     def _articulate(self, markers: dict[str, MarkerResult], palm: dict[str, MarkerResult],
-                    t: float) -> HandPose:
-        if not self.solver.initialised:
-            # The start pose must come from measurements, not from predictions.
-            tips = {f: (m.xyz if m.state == "tracked" else None) for f, m in markers.items()}
-        else:
-            tips = {f: (m.xyz if m.state != "lost" else None) for f, m in markers.items()}
-        # Only measured markers move the palm; predicted ones are posed, not believed.
-        measured = [f for f, m in markers.items() if m.state == "tracked"]
+                    t: float) -> tuple[HandPose, dict[str, np.ndarray | None]]:
+        """The hand's pose, and every finger's marker centre (3,) mm, None where lost."""
+        # The start pose must come from measurements, not from predictions; after it a
+        # predicted marker is posed. Only measured markers move the palm (``measured``):
+        # predicted ones are posed, not believed.
+        posed = self.solver.initialised
+        xyz: dict[str, np.ndarray | None] = {}
+        tips = xyz if posed else {}
+        measured = []
+        for f, m in markers.items():
+            state = m.state
+            if state == "tracked":
+                xyz[f] = m.xyz
+                measured.append(f)
+            else:
+                xyz[f] = m.xyz if state != "lost" else None
+            if not posed:
+                tips[f] = m.xyz if state == "tracked" else None
         palm_xyz = {n: m.xyz for n, m in palm.items() if m.state == "tracked"}
-        return self.solver.update(tips, palm_xyz, t=t, measured=measured)
+        return self.solver.update(tips, palm_xyz, t=t, measured=measured), xyz
