@@ -271,3 +271,32 @@ def test_moved_palm_is_solved_in_the_moved_hand_frame(model):
                 np.testing.assert_allclose(pose.joints[f], truth[f], atol=5e-3)
                 checked += 1
     assert checked > 80
+
+
+def test_predicted_tips_are_posed_but_move_the_palm_no_more_than_absent_ones(model):
+    """With the palm tracked, a tip given but not ``measured`` (the tracker's prediction) is
+    posed, yet the palm's pose is, bit for bit, the one a copy of the palm estimator
+    reaches from the measured tips alone through its own mapping API (a hand drifting
+    sideways and flexing, some tips missing, some predicted)."""
+    import copy
+
+    start = synthetic_start_tips(model, PALM)
+    solver = HandSolver(model)
+    for _ in range(model.start_frames):
+        solver.update(start)
+    oracle = copy.deepcopy(solver.palm)
+    rng = np.random.default_rng(8)
+    posed_predicted = moved = 0
+    for k in range(80):
+        angles = {f: random_finger_angles(rng, model.coupling) for f in FINGERS[1:]}
+        truth = pose_hand(model, PALM + np.array([0.6 * k, 0.2 * k, 0.0]), angles)
+        tips = {f: (None if rng.random() < 0.1 else truth[f][3] + rng.normal(0, 0.5, 3)) for f in FINGERS}
+        measured = [f for f in FINGERS if rng.random() < 0.75]
+        pose = solver.update(tips, measured=measured)
+        want = oracle.update({f: tips[f] for f in measured})
+        assert pose.palm.R.tobytes() == want.R.tobytes() and pose.palm.t.tobytes() == want.t.tobytes()
+        moved += not solver.palm.held
+        for f in FINGERS:
+            assert (pose.joints[f] is None) == (tips[f] is None)
+            posed_predicted += tips[f] is not None and f not in measured
+    assert moved > 10 and posed_predicted > 40

@@ -87,7 +87,7 @@ class PinchDetector:
         # (whose rounding a sum of squares in Python would not repeat).
         seen = [p for p in pts if p is not None] if thumb is not None else None
         if seen:
-            d = np.array(seen, float) - np.asarray(thumb, float)
+            d = np.array(seen, float) - thumb  # the ufunc casts the thumb to float64 itself
             lengths = iter(np.vecdot(d, d).tolist())
         else:
             lengths = None
