@@ -81,16 +81,21 @@ class PinchDetector:
         c = self.config
         thumb = xyz.get("thumb")
         pts = [xyz.get(f) for f in PINCH_FINGERS]
-        # Every finger's offset from the thumb, and its squared length, in one array step
-        # each: np.vecdot takes each row's dot product as ``d.dot(d)`` does (the same BLAS
-        # dot per row), so each gap is ``np.linalg.norm``'s own, the square root of that
-        # (whose rounding a sum of squares in Python would not repeat).
-        seen = [p for p in pts if p is not None] if thumb is not None else None
-        if seen:
-            d = np.array(seen, float) - thumb  # the ufunc casts the thumb to float64 itself
-            lengths = iter(np.vecdot(d, d).tolist())
-        else:
-            lengths = None
+        # Each gap's length is ``np.linalg.norm``'s own: the square root of the offset's dot
+        # product with itself as numpy takes it (BLAS's dot, whose rounding a sum of squares
+        # in Python would not repeat). The offsets are Python float differences (IEEE's, as
+        # numpy's subtraction), made into one array: the fewest numpy calls a frame, which
+        # is what a frame's pinch costs once the tracker's work has left the caches cold.
+        lengths = None
+        if thumb is not None:
+            tx, ty, tz = _floats(thumb)
+            offsets = []
+            for p in pts:
+                if p is not None:
+                    x, y, z = _floats(p)
+                    offsets.append((x - tx, y - ty, z - tz))
+            if offsets:
+                lengths = iter([d.dot(d) for d in np.array(offsets)])
         active, gaps, started, ended = {}, {}, [], []
         unseen = self._unseen_since
         for f, p in zip(PINCH_FINGERS, pts):
@@ -113,3 +118,10 @@ class PinchDetector:
             self.active[f] = now
             active[f] = now
         return PinchState(active, gaps, started, ended)
+
+
+def _floats(p) -> list[float]:
+    """A (3,) point as three Python floats (the tracker's float64 arrays: tolist)."""
+    if type(p) is np.ndarray and p.dtype == np.float64:
+        return p.tolist()
+    return [float(v) for v in np.asarray(p, float).reshape(3)]
