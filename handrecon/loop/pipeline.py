@@ -197,9 +197,9 @@ class Pipeline:
                       else MarkerResult(o.state, o.uv_left, o.uv_right, o.xyz, o.left.uv, o.left.window))
         palm = {}
         for n in self.solver.model.palm_markers:
-            o = obs.get(n)
-            if o is not None:
-                palm[n] = (MarkerResult("lost") if o.state == "lost" or o.xyz is None
+            if n in obs:
+                o = obs[n]
+                palm[n] = (MarkerResult("lost") if o is None or o.state == "lost" or o.xyz is None
                            else MarkerResult(o.state, o.uv_left, o.uv_right, o.xyz, o.left.uv, o.left.window))
         return out, palm
 
