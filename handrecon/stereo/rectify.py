@@ -3,7 +3,8 @@
 Markers are segmented in the raw (distorted, unrectified) images; only their centroids
 are mapped into the rectified images, with ``cv2.undistortPoints(..., R=R1, P=P1)``
 iterated to convergence (OpenCV's default of 5 iterations leaves ~0.1 px errors at the
-image corners of a k1 = -0.2 lens). In the rectified images the same point lies on the
+image corners of a k1 = -0.2 lens), run as a compiled copy of its arithmetic where that
+gives its bits (:mod:`handrecon.stereo.undistort`). In the rectified images the same point lies on the
 same row in both views, so a left/right pair whose rows differ by more than a tolerance
 is not the same marker (or one view locked onto something else): it is flagged and not
 triangulated.
@@ -16,9 +17,9 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from handrecon.stereo.undistort import undistort, view_params
+
 _CRIT = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 1e-10)
-_MEMO_POINTS = 2048  # per view; forgotten all at once beyond (a few seconds of blob centres)
-_MEMO_BATCH = 32  # points: larger batches are mapped without the memo
 
 
 @dataclass
@@ -35,8 +36,11 @@ class Rectifier:
     R2: np.ndarray
     P2: np.ndarray
     Q: np.ndarray | None = None
-    # Per view: raw point (x, y) -> its rectified [u, v], for points mapped recently.
-    _memo: tuple[dict, dict] = field(default_factory=lambda: ({}, {}), init=False, repr=False, compare=False)
+    # Per view: the compiled mapping's constants (None: OpenCV maps that view's points).
+    _par: tuple = field(default=(None, None), init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        self._par = tuple(self._checked_params(*self._view(v)) for v in (0, 1))
 
     @classmethod
     def from_calibration(cls, calib) -> "Rectifier":
@@ -51,50 +55,59 @@ class Rectifier:
                                                   rig.size, rig.R, rig.T.reshape(3, 1), alpha=alpha)
         return cls(rig.left.K, rig.left.dist, R1, P1, rig.right.K, rig.right.dist, R2, P2, Q)
 
-    def _rect(self, uv: np.ndarray, K, D, R, P, memo: dict) -> np.ndarray:
-        uv = np.asarray(uv, np.float64).reshape(-1, 2)
-        if len(uv) == 0:
-            return np.zeros((0, 2))
-        if len(uv) > _MEMO_BATCH:  # a search grid, a preview: nothing there to look up again
-            return cv2.undistortPoints(uv.reshape(-1, 1, 2), K, D, R=R, P=P, criteria=_CRIT).reshape(-1, 2)
-        return np.array(self._rect_points([(x, y) for x, y in uv.tolist()], K, D, R, P, memo, uv))
+    def _view(self, v: int) -> tuple:
+        return (self.K1, self.D1, self.R1, self.P1) if v == 0 else (self.K2, self.D2, self.R2, self.P2)
 
     @staticmethod
-    def _rect_points(keys: list[tuple[float, float]], K, D, R, P, memo: dict,
-                     uv: np.ndarray | None = None) -> list[list[float]]:
-        # The iterated undistortion costs ~5 us a point, and a pair maps the same blob
-        # centres several times (labelling, the right tracks, the offset's rows): each
-        # point's result is remembered. Exact: OpenCV maps every point on its own, so a
-        # point's result does not depend on the batch it came in.
-        out = [memo.get(k) for k in keys]
-        miss = [i for i, o in enumerate(out) if o is None]
-        if miss:
-            if uv is None:
-                uv = np.array(keys, np.float64).reshape(-1, 2)
-            pts = uv if len(miss) == len(keys) else uv[miss]
-            got = cv2.undistortPoints(pts.reshape(-1, 1, 2), K, D, R=R, P=P, criteria=_CRIT)
-            if len(memo) > _MEMO_POINTS:
-                memo.clear()
-            for i, g in zip(miss, got.reshape(-1, 2).tolist()):
-                out[i] = memo[keys[i]] = g
-        return out
+    def _checked_params(K, D, R, P) -> np.ndarray | None:
+        """The compiled mapping's constants for one view, once it gave OpenCV's bits on a
+        grid over (and beyond) the image: else None, and OpenCV maps (an OpenCV whose
+        iteration differs from the one :mod:`handrecon.stereo.undistort` repeats)."""
+        par = view_params(K, D, R, P, _CRIT)
+        if par is None:
+            return None
+        cx, cy = float(np.asarray(K)[0, 2]), float(np.asarray(K)[1, 2])
+        gx, gy = np.meshgrid(np.linspace(-0.1, 2.1, 12) * cx, np.linspace(-0.1, 2.1, 9) * cy)
+        grid = np.column_stack([gx.ravel(), gy.ravel()])
+        got = np.empty_like(grid)
+        left = undistort(grid, par, got)
+        want = cv2.undistortPoints(grid.reshape(-1, 1, 2), K, D, R=R, P=P, criteria=_CRIT).reshape(-1, 2)
+        done = ~np.isnan(got).any(1)
+        if left == len(grid) or not np.array_equal(got[done], want[done]):
+            return None
+        return par
+
+    def _rect(self, uv: np.ndarray, v: int) -> np.ndarray:
+        """(N, 2) float64 raw px of view ``v`` -> (N, 2) rectified px: OpenCV's
+        ``undistortPoints`` iterated to convergence, compiled where that gives its bits."""
+        par = self._par[v]
+        if par is not None and len(uv):
+            out = np.empty((len(uv), 2))
+            if not undistort(uv, par, out):
+                return out
+            # A point beyond where the compiled steps are OpenCV's (far outside the
+            # image): the batch is OpenCV's, which maps every point on its own.
+        if not len(uv):
+            return np.zeros((0, 2))
+        K, D, R, P = self._view(v)
+        return cv2.undistortPoints(uv.reshape(-1, 1, 2), K, D, R=R, P=P, criteria=_CRIT).reshape(-1, 2)
 
     def left(self, uv: np.ndarray) -> np.ndarray:
         """(N, 2) raw left pixels -> (N, 2) rectified left pixels."""
-        return self._rect(uv, self.K1, self.D1, self.R1, self.P1, self._memo[0])
+        return self._rect(np.ascontiguousarray(uv, np.float64).reshape(-1, 2), 0)
 
     def right(self, uv: np.ndarray) -> np.ndarray:
         """(N, 2) raw right pixels -> (N, 2) rectified right pixels."""
-        return self._rect(uv, self.K2, self.D2, self.R2, self.P2, self._memo[1])
+        return self._rect(np.ascontiguousarray(uv, np.float64).reshape(-1, 2), 1)
 
     def left_points(self, pts: list[tuple[float, float]]) -> list[list[float]]:
         """:meth:`left` for a list of (x, y) raw px, as a list of [u, v] rectified px
         (for per-frame code with a handful of points: no arrays either way)."""
-        return self._rect_points(pts, self.K1, self.D1, self.R1, self.P1, self._memo[0]) if pts else []
+        return self._rect(np.array(pts, np.float64).reshape(-1, 2), 0).tolist() if pts else []
 
     def right_points(self, pts: list[tuple[float, float]]) -> list[list[float]]:
         """:meth:`right` for a list of (x, y) raw px, as a list of [u, v] rectified px."""
-        return self._rect_points(pts, self.K2, self.D2, self.R2, self.P2, self._memo[1]) if pts else []
+        return self._rect(np.array(pts, np.float64).reshape(-1, 2), 1).tolist() if pts else []
 
     def _raw(self, uv: np.ndarray, K, D, R, P) -> np.ndarray:
         uv = np.asarray(uv, np.float64).reshape(-1, 2)
