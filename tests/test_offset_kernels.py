@@ -211,3 +211,20 @@ def test_gauss_newton_terms_stop_short_without_enough_valid_rows():
     n_valid, scale = K.gn_terms(*R, lt, ly, lid, np.zeros(p), 0, np.ones(n_series, bool), 0.25, 0.1,
                                 n + 1, np.empty((n, p)), np.empty((n, p)), np.empty(n), np.empty(n))
     assert n_valid <= n and scale == 0.25
+
+
+def test_the_median_is_numpys_on_any_order_and_with_ties():
+    # The selection the kernels take medians with, against np.median: odd and even
+    # counts, ties (rounded values), sorted and reversed input, the prefix a[:n] only.
+    rng = np.random.default_rng(17)
+    for trial in range(3000):
+        n = int(rng.integers(1, 400))
+        a = rng.normal(0, 3, n + 5)
+        if trial % 3 == 0:
+            a = np.round(a, 1)  # many equal values
+        if trial % 7 == 1:
+            a[:n] = np.sort(a[:n])[::-1] if trial % 2 else np.sort(a[:n])
+        want = float(np.median(a[:n]))
+        work = a.copy()
+        assert K._median(work, n) == want
+        assert np.array_equal(np.sort(work[:n]), np.sort(a[:n]))  # only reordered

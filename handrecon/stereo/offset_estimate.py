@@ -185,14 +185,17 @@ class OffsetEstimator:
         if not used:
             return None
         k = len(used)
-        rid = np.repeat(np.arange(k), [len(ser.rt) for ser in used])
-        lid = np.repeat(np.arange(k), [len(ser.lt) for ser in used])
+        n_r, n_l = [len(ser.rt) for ser in used], [len(ser.lt) for ser in used]
+        rid = np.repeat(np.arange(k), n_r)
+        lid = np.repeat(np.arange(k), n_l)
 
-        def joined(name: str) -> np.ndarray:
-            return np.array(list(itertools.chain.from_iterable(getattr(ser, name) for ser in used)))
+        def joined(name: str, count: int) -> np.ndarray:
+            # fromiter: no list of the few hundred floats in between (a third of the time)
+            return np.fromiter(itertools.chain.from_iterable(getattr(ser, name) for ser in used), float, count)
 
-        return (joined("rt") - t_now + 100.0 * rid, joined("ry"), rid, joined("lt") - t_now,
-                joined("ly"), lid, k)
+        R, N = sum(n_r), sum(n_l)
+        return (joined("rt", R) - t_now + 100.0 * rid, joined("ry", R), rid, joined("lt", N) - t_now,
+                joined("ly", N), lid, k)
 
     def _consistent(self, rt: np.ndarray, ry: np.ndarray, rid: np.ndarray) -> np.ndarray:
         """(N,) bool: right observations that agree with the cubic through their four

@@ -9,6 +9,7 @@ estimate is bit-identical to it; the matrix products and the solve stay numpy's 
 whose summation order a loop cannot reproduce). What goes is numpy's per-call cost: a
 refresh made some 500 calls on arrays of a few hundred values. Plain loops throughout
 (no array expressions, no np.sort): they compile in a fraction of the time.
+Medians are selections, not sorts (the same values, in linear time).
 
 Arrays: ``rt`` (R,) the right observations' times on the series-shifted axis (series k
 at +100 k s, increasing), ``ok`` (R,) bool and ``coef`` (7, R) their cubic pieces
@@ -64,31 +65,46 @@ def interp(rt: np.ndarray, ok: np.ndarray, coef: np.ndarray, x: np.ndarray, sid:
 
 
 @kernel
-def _sift(a: np.ndarray, start: int, end: int) -> None:
-    root = start
-    while 2 * root + 1 <= end:
-        child = 2 * root + 1
-        if child + 1 <= end and a[child] < a[child + 1]:
-            child += 1
-        if a[root] < a[child]:
-            a[root], a[child] = a[child], a[root]
-            root = child
-        else:
-            return
+def _select(a: np.ndarray, n: int, k: int) -> float:
+    """The ``k``-th smallest (0-based) of ``a[:n]``, reordering ``a[:n]`` so that every
+    value before index ``k`` is at most it (Hoare's selection: linear time on average,
+    where a sort is n log n; the medians of a refresh were most of its time)."""
+    lo, hi = 0, n - 1
+    while lo < hi:
+        pivot = a[(lo + hi) // 2]
+        i, j = lo, hi
+        while i <= j:
+            while a[i] < pivot:
+                i += 1
+            while pivot < a[j]:
+                j -= 1
+            if i <= j:
+                a[i], a[j] = a[j], a[i]
+                i += 1
+                j -= 1
+        if k <= j:
+            hi = j
+        elif k >= i:
+            lo = i
+        else:  # between the two parts: equal to the pivot
+            break
+    return a[k]
 
 
 @kernel
 def _median(a: np.ndarray, n: int) -> float:
     """Median of ``a[:n]`` (n > 0, reordered in place), as numpy's: the middle value, or
-    the mean of the two middle ones. A heap sort: numba's np.sort takes seconds to compile."""
-    for start in range((n - 2) // 2, -1, -1):
-        _sift(a, start, n - 1)
-    for end in range(n - 1, 0, -1):
-        a[0], a[end] = a[end], a[0]
-        _sift(a, 0, end - 1)
+    the mean of the two middle ones (the same values whatever the order they are found
+    in: the data here are finite)."""
+    m = n // 2
+    hi = _select(a, n, m)
     if n % 2:
-        return a[n // 2]
-    return (a[n // 2 - 1] + a[n // 2]) / 2.0
+        return hi
+    lo = a[0]  # the largest before the middle: the lower middle value
+    for i in range(1, m):
+        if a[i] > lo:
+            lo = a[i]
+    return (lo + hi) / 2.0
 
 
 @kernel

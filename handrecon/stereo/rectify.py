@@ -12,6 +12,7 @@ triangulated.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field
 
 import cv2
@@ -20,6 +21,12 @@ import numpy as np
 from handrecon.stereo.undistort import undistort, view_params
 
 _CRIT = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 1e-10)
+
+
+def _as_rows(pts: list[tuple[float, float]]) -> np.ndarray:
+    """(N, 2) float64 from N (x, y) pairs: one flat pass (np.array on the nested list
+    spends longer finding its shape than copying five points)."""
+    return np.fromiter(itertools.chain.from_iterable(pts), np.float64, 2 * len(pts)).reshape(-1, 2)
 
 
 @dataclass
@@ -103,11 +110,11 @@ class Rectifier:
     def left_points(self, pts: list[tuple[float, float]]) -> list[list[float]]:
         """:meth:`left` for a list of (x, y) raw px, as a list of [u, v] rectified px
         (for per-frame code with a handful of points: no arrays either way)."""
-        return self._rect(np.array(pts, np.float64).reshape(-1, 2), 0).tolist() if pts else []
+        return self._rect(_as_rows(pts), 0).tolist() if pts else []
 
     def right_points(self, pts: list[tuple[float, float]]) -> list[list[float]]:
         """:meth:`right` for a list of (x, y) raw px, as a list of [u, v] rectified px."""
-        return self._rect(np.array(pts, np.float64).reshape(-1, 2), 1).tolist() if pts else []
+        return self._rect(_as_rows(pts), 1).tolist() if pts else []
 
     def _raw(self, uv: np.ndarray, K, D, R, P) -> np.ndarray:
         uv = np.asarray(uv, np.float64).reshape(-1, 2)

@@ -43,7 +43,6 @@ from typing import Sequence
 
 import numpy as np
 
-from handrecon.core.numeric import median
 from handrecon.stereo.offset_estimate import OffsetEstimator
 from handrecon.stereo.offset_kernels import warm_up as _warm_offset
 from handrecon.stereo.track_shift import SAME_T, shift_tracks
@@ -188,7 +187,13 @@ class ViewTrack:
                 self._dt.append(t - last)
         self._t.append(t)
         self._uv.append((u, v))
-        self._period = median(self._dt) if self._dt else None
+        dt = self._dt
+        if dt:  # their median (core.numeric.median's arithmetic, without its checks)
+            o = sorted(dt)
+            m = len(o) // 2
+            self._period = o[m] if len(o) % 2 else 0.5 * (o[m - 1] + o[m])
+        else:
+            self._period = None
 
     def at(self, t: float) -> Aligned | None:
         """The position at time ``t`` (s) with its error bound, or None (see the class)."""
