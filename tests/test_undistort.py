@@ -116,3 +116,22 @@ def test_an_opencv_that_maps_otherwise_is_used_as_it_is(monkeypatch):
     pts = np.array([[100.0, 50.0]])
     assert np.array_equal(rect.left(pts), real(pts.reshape(-1, 1, 2), K, D, R=np.eye(3), P=np.eye(3, 4),
                                                criteria=_CRIT).reshape(-1, 2) + 1e-9)
+
+
+def test_point_lists_looked_up_again_are_opencvs_and_not_shared():
+    # The second call of a pair (a subset of the first's points, in another order) is
+    # looked up: still OpenCV's bits, and lists the caller changed do not leak back.
+    rng = np.random.default_rng(23)
+    K, D, R, P, (w, h) = _random_view(rng, 5, fov=(0.9, 1.5))
+    rect = Rectifier(K, D, R, P, K, D, R, P, None)
+    for _ in range(200):
+        pts = [tuple(p) for p in rng.uniform([0, 0], [w, h], (int(rng.integers(1, 9)), 2)).tolist()]
+        first = rect.right_points(pts)
+        for q in first:
+            q[1] += 1000.0  # the caller moves its copy (as a time shift would)
+        sub = [pts[i] for i in rng.permutation(len(pts))[:int(rng.integers(1, len(pts) + 1))]]
+        if rng.random() < 0.3:
+            sub.append(tuple(rng.uniform([0, 0], [w, h]).tolist()))  # one not seen: mapped
+        want = _opencv(np.array(sub), K, D, R, P)
+        assert np.array_equal(np.array(rect.right_points(sub)), want)
+        assert np.array_equal(np.array(rect.right_points(sub)), want)

@@ -45,6 +45,8 @@ class Rectifier:
     Q: np.ndarray | None = None
     # Per view: the compiled mapping's constants (None: OpenCV maps that view's points).
     _par: tuple = field(default=(None, None), init=False, repr=False, compare=False)
+    # Per view: the last point list's results, raw (x, y) -> rectified (u, v).
+    _recent: list = field(default_factory=lambda: [{}, {}], init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         self._par = tuple(self._checked_params(*self._view(v)) for v in (0, 1))
@@ -108,13 +110,27 @@ class Rectifier:
         return self._rect(np.ascontiguousarray(uv, np.float64).reshape(-1, 2), 1)
 
     def left_points(self, pts: list[tuple[float, float]]) -> list[list[float]]:
-        """:meth:`left` for a list of (x, y) raw px, as a list of [u, v] rectified px
-        (for per-frame code with a handful of points: no arrays either way)."""
-        return self._rect(_as_rows(pts), 0).tolist() if pts else []
+        """:meth:`left` for a list of (x, y) tuples of raw px, as a list of [u, v]
+        rectified px (for per-frame code with a handful of points: no arrays either way)."""
+        return self._points(pts, 0)
 
     def right_points(self, pts: list[tuple[float, float]]) -> list[list[float]]:
-        """:meth:`right` for a list of (x, y) raw px, as a list of [u, v] rectified px."""
-        return self._rect(_as_rows(pts), 1).tolist() if pts else []
+        """:meth:`right` for a list of (x, y) tuples of raw px, as a list of [u, v] rectified px."""
+        return self._points(pts, 1)
+
+    def _points(self, pts: list[tuple[float, float]], v: int) -> list[list[float]]:
+        # A pair maps its blob centres here twice (labelling, then the right tracks and
+        # the offset's rows: some of the same points): the previous call's points are
+        # looked up (cheaper than the kernel's call for a few points), else mapped.
+        if not pts:
+            return []
+        recent = self._recent[v]
+        got = [recent.get(p) for p in pts]
+        if None not in got:
+            return [[u, w] for u, w in got]  # copies: the caller may change its lists
+        out = self._rect(_as_rows(pts), v).tolist()
+        self._recent[v] = dict(zip(pts, [(u, w) for u, w in out]))
+        return out
 
     def _raw(self, uv: np.ndarray, K, D, R, P) -> np.ndarray:
         uv = np.asarray(uv, np.float64).reshape(-1, 2)
