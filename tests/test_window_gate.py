@@ -329,3 +329,34 @@ def test_even_opening_size_is_refused() -> None:
     bgr = np.zeros((20, 20, 3), np.uint8)
     with pytest.raises(ValueError, match="odd"):
         gate_windows([(bgr, [(0, hsv_boxes(MARKERS[1]), (0, 0, 10, 10), 4)])], 2)
+
+
+# --- The tile's HSV: OpenCV's 8-bit conversion, computed in the gate pass -----------------
+
+
+def test_hsv_division_tables_round_as_opencv_tables() -> None:
+    """The kernel takes OpenCV's tables round((255 << 12) / v) and round((180 << 12) / (6 d))
+    from float32 divisions: equal to the exact rational rounding (no value is a tie)."""
+    i = np.arange(1, 256)
+    exact_s = (2 * (255 << 12) + i) // (2 * i)
+    exact_h = (2 * (180 << 12) + 6 * i) // (12 * i)
+    assert not ((2 * (255 << 12)) % (2 * i) == i).any() and not ((2 * (180 << 12)) % (12 * i) == 6 * i).any()
+    f = i.astype(np.float32)
+    np.testing.assert_array_equal(np.rint(np.float32(255 << 12) / f).astype(np.int64), exact_s)
+    np.testing.assert_array_equal(np.rint(np.float32(30 << 12) / f).astype(np.int64), exact_h)
+
+
+def test_tile_hsv_is_cvtcolor_for_all_colours() -> None:
+    """Every one of the 2^24 BGR colours converts to cv2.cvtColor's COLOR_BGR2HSV exactly."""
+    from handrecon.markers.window_gate import bgr_hsv
+
+    c = np.arange(1 << 24, dtype=np.uint32)
+    bgr = np.stack([c & 255, (c >> 8) & 255, c >> 16], -1).astype(np.uint8)
+    got = np.empty_like(bgr)
+    bgr_hsv(bgr.reshape(-1), got.reshape(-1), 0, len(bgr))
+    want = cv2.cvtColor(bgr.reshape(4096, 4096, 3), cv2.COLOR_BGR2HSV).reshape(-1, 3)
+    np.testing.assert_array_equal(got, want)
+    part = np.full_like(bgr[:100], 7)  # a run x0..x1 leaves the pixels around it alone
+    bgr_hsv(bgr[:100].reshape(-1), part.reshape(-1), 10, 90)
+    np.testing.assert_array_equal(part[10:90], want[10:90])
+    assert (part[:10] == 7).all() and (part[90:] == 7).all()

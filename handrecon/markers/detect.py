@@ -35,7 +35,7 @@ from handrecon.markers.look import Template
 from handrecon.markers.segment import blob_stats, hsv_boxes
 from handrecon.markers.window_blobs import (MAX_PICK, NEED_CAMSHIFT, NEED_ORDER, OI_COLS, OI_PICK, start_window,
                                             weight_lut, window_blobs)
-from handrecon.markers.window_gate import GatedWindow, gate_windows
+from handrecon.markers.window_gate import GatedWindow, box_table, gate_pass
 
 Box = tuple[int, int, int, int]  # x0, y0, x1, y1 px, end exclusive
 
@@ -159,6 +159,9 @@ class Detector:
     def __init__(self, boxes: dict[str, list], sat_lo: dict[str, float], config: DetectConfig | None = None):
         self.cfg = config or DetectConfig()
         self._boxes = boxes  # name -> HSV boxes (segment.hsv_boxes)
+        # The gate's per-marker boxes, made once: a marker's row in the table by name.
+        self._gate_row = {n: i for i, n in enumerate(boxes)}
+        self._box_table = box_table(list(boxes.values()))
         self._sat_lo = sat_lo  # name -> the colour model's saturation floor
         # The saturation weight tables (see _measure), per view and marker: the blob mean
         # each was made for (NaN: none yet) and the (256,) uint8 table.
@@ -188,15 +191,14 @@ class Detector:
     def run(self, views: list[tuple[np.ndarray, list[Window]]], frame: int) -> None:
         """Detect in every window of one or two views: (raw (H, W, 3) uint8 BGR image, its
         windows). Fills each window's ``blob`` and ``others``."""
-        L = self.cfg.min_extent
-        gated = gate_windows([(bgr, self._gate_items(ws)) for bgr, ws in views], L)
+        gated = self._gate(views)
         self._measure([(w, g, w.start, v, bgr.shape) for v, ((bgr, ws), gs) in enumerate(zip(views, gated))
                        for w, g in zip(ws, gs) if g is not None], frame)
         # A marker that ran out of its window (it moved further than predicted) is measured
         # again in a window widened about the colour on the edge, the same frame.
         cut = [[w for w, g in zip(ws, gs) if self._ran_out(w, g, bgr.shape)] for (bgr, ws), gs in zip(views, gated)]
         if any(cut):
-            again = gate_windows([(bgr, self._gate_items(c)) for (bgr, _), c in zip(views, cut)], L)
+            again = self._gate([(bgr, c) for (bgr, _), c in zip(views, cut)])
             jobs = []
             for v, ((bgr, _), c, gs) in enumerate(zip(views, cut, again)):
                 for w, g in zip(c, gs):
@@ -210,18 +212,29 @@ class Detector:
                     w.blob, w.others, w._job = b
         self._refine_on_limbs([w for _, ws in views for w in ws], frame)
 
+    def _gate(self, views: list[tuple[np.ndarray, list[Window]]]) -> list[list[GatedWindow | None]]:
+        """Gate every window of the views in one pass (:func:`window_gate.gate_pass`):
+        per view, per window, its :class:`GatedWindow` (None where its box is None). The
+        tile holds the windows by marker bit, then view (the layout the limb fit's
+        rounding was made on)."""
+        flat: list[int] = []  # the pass' rows, one flat list (numpy takes that faster)
+        spurs, row = self.cfg.open_spurs, self._gate_row
+        for v, (_, ws) in enumerate(views):
+            for w in ws:
+                if w.box is not None:
+                    vm = w.vm
+                    flat += (vm.bit, v, row[vm.name], *w.box, _opening(vm.area) if spurs else 0)
+        if not flat:
+            return [[None] * len(ws) for _, ws in views]
+        gated = iter(gate_pass([bgr for bgr, _ in views], np.array(flat, np.int64).reshape(-1, 8),
+                               self._box_table, self.cfg.min_extent))
+        return [[None if w.box is None else next(gated) for w in ws] for _, ws in views]
+
     def _gate_items(self, ws: list[Window]) -> list[tuple[int, list, Box | None, int]]:
-        """(bit, HSV boxes, box, opening size) per window: the opening grows with the
-        marker (a thin stripe must be cut, the disc kept)."""
-        out = []
-        for w in ws:
-            vm = w.vm
-            k = 0
-            if self.cfg.open_spurs and vm.area > 0:
-                r = vm.radius
-                k = 3 if r < 6 else 5 if r < 9 else 7
-            out.append((vm.bit, self._boxes[vm.name], w.box, k))
-        return out
+        """(bit, HSV boxes, box, opening size) per window, as :func:`window_gate.gate_windows`
+        takes them (what :meth:`_gate` passes, in that function's terms)."""
+        spurs = self.cfg.open_spurs
+        return [(w.vm.bit, self._boxes[w.vm.name], w.box, _opening(w.vm.area) if spurs else 0) for w in ws]
 
     @staticmethod
     def _ran_out(w: Window, g: GatedWindow | None, shape) -> bool:
@@ -478,6 +491,16 @@ class Detector:
                 # Without a limb, a blob under 55 % of the ball has no centre to trust
                 # (a crescent beside whatever hides the rest).
                 b.doubtful = b.area < 0.55 * whole
+
+
+def _opening(area: float) -> int:
+    """The size px of the opening that cuts spurs off a marker's mask, from its running
+    area px (``ViewMarker.radius``, whose 2 px floor lies below both steps): it grows with
+    the marker (a thin stripe must be cut, the disc kept); 0 while its size is unknown."""
+    if not area > 0:
+        return 0
+    r = math.sqrt((area if area > 1.0 else 1.0) / math.pi)
+    return 3 if r < 6 else 5 if r < 9 else 7
 
 
 def clip_box(x0: float, y0: float, x1: float, y1: float, W: int, H: int) -> Box:
