@@ -230,16 +230,11 @@ def _gate_span(hsv: np.ndarray, par: np.ndarray, gate: np.ndarray, x0: int,
     for j in range(0, par.shape[0], 6):
         h0, s0, v0 = par[j, x0:x1], par[j + 1, x0:x1], par[j + 2, x0:x1]
         h1, s1, v1 = par[j + 3, x0:x1], par[j + 4, x0:x1], par[j + 5, x0:x1]
-        if j == 0:
-            for x in range(x1 - x0):
-                hh, ss, vv = px[3 * x], px[3 * x + 1], px[3 * x + 2]
-                g[x] = (np.uint8(hh >= h0[x]) & np.uint8(hh <= h1[x]) & np.uint8(ss >= s0[x])
-                        & np.uint8(ss <= s1[x]) & np.uint8(vv >= v0[x]) & np.uint8(vv <= v1[x]))
-        else:
-            for x in range(x1 - x0):
-                hh, ss, vv = px[3 * x], px[3 * x + 1], px[3 * x + 2]
-                g[x] |= (np.uint8(hh >= h0[x]) & np.uint8(hh <= h1[x]) & np.uint8(ss >= s0[x])
-                         & np.uint8(ss <= s1[x]) & np.uint8(vv >= v0[x]) & np.uint8(vv <= v1[x]))
+        keep = np.uint8(0 if j == 0 else 1)  # the first box sets the byte, the others add
+        for x in range(x1 - x0):
+            hh, ss, vv = px[3 * x], px[3 * x + 1], px[3 * x + 2]
+            g[x] = (g[x] & keep) | (np.uint8(hh >= h0[x]) & np.uint8(hh <= h1[x]) & np.uint8(ss >= s0[x])
+                                    & np.uint8(ss <= s1[x]) & np.uint8(vv >= v0[x]) & np.uint8(vv <= v1[x]))
 
 
 @kernel
@@ -354,9 +349,7 @@ def _gate_pass(f0: np.ndarray, f1: np.ndarray, wins: np.ndarray, table: np.ndarr
         c0 = lay[i, 1] // 8
         _unpack(kept, h, nw, lut, res[0], c0)
         if k:
-            clean = _opening_word(kept, h, k, a == 0, th, halves) if nw == 1 else _opening(
-                kept, h, nw, k, a == 0, th, halves)
-            _unpack(clean, h, nw, lut, res[1], c0)
+            _unpack(_opening(kept, h, nw, k, a == 0, th, halves), h, nw, lut, res[1], c0)
     return tile, hsv, res.view(np.uint8), lay
 
 
@@ -420,62 +413,6 @@ def _opening(kept: np.ndarray, h: int, nw: int, k: int, first: bool, th: int,
         cw[x] &= ins[x]
     shift_bits(cw, r, e)  # back to the window's bits (e is free)
     return e
-
-
-@kernel
-def _opening_word(kept: np.ndarray, h: int, k: int, first: bool, th: int,
-                  halves: np.ndarray) -> np.ndarray:  # pragma: no cover (compiled)
-    """:func:`_opening` where a row is one word (nw 1: w + 2 r < 64), the common case: the
-    same steps on one uint64 per row, each move a shift within it. That shifts zeros in
-    where the flat rows carry a neighbour row's bits, at bits no pixel reads (the bits a
-    step of s reads lie within s of a pixel's bit, r <= bit < 64 - r, s <= r)."""
-    ones, one = ~np.uint64(0), np.uint64(1)
-    r = k // 2
-    R = h + 2 * r
-    ur = np.uint64(r)
-    left = (one << ur) - one if first else np.uint64(0)
-    ins = np.zeros(R, np.uint64)  # the mask, padded
-    for y in range(h):
-        ins[y + r] = kept[y] << ur
-    hs = np.empty((r + 1, R), np.uint64)  # hs[s]: what the erosion reads, eroded by -s..s
-    for yy in range(R):
-        y = yy - r
-        hs[0, yy] = ones if y < 0 or y >= th else ins[yy] | left
-    for s in range(1, r + 1):
-        p, q = hs[s - 1], hs[s]
-        for yy in range(R):
-            q[yy] = (p[yy] << one) & (p[yy] >> one) & (p[yy] if s == 1 else ones)
-    # Loops over the element's rows outside, the window's rows inside (one loop each).
-    gs = np.zeros((r + 1, R), np.uint64)  # gs[s]: the erosion dilated along rows
-    e, mine = gs[0, r:r + h], ins[r:r + h]
-    e[:] = mine
-    for jj in range(k):
-        src = hs[halves[k, jj], jj:jj + h]
-        for y in range(h):
-            e[y] &= src[y]
-    for s in range(1, r + 1):
-        p, q = gs[s - 1], gs[s]
-        for yy in range(R):
-            q[yy] = (p[yy] << one) | (p[yy] >> one) | (p[yy] if s == 1 else np.uint64(0))
-    op = np.zeros((2, R), np.uint64)  # the opening (within the mask), its row dilation
-    o = op[0, r:r + h]
-    for jj in range(k):
-        src = gs[halves[k, jj], jj:jj + h]
-        for y in range(h):
-            o[y] |= src[y]
-    for y in range(h):
-        o[y] &= mine[y]
-    p, q = op[0], op[1]
-    for yy in range(R):
-        q[yy] = p[yy] | (p[yy] << one) | (p[yy] >> one)
-    out = np.zeros(h, np.uint64)  # dilated by the 3 x 3 ellipse, and-ed with the mask
-    for jj in range(3):
-        src = op[halves[3, jj], r + jj - 1:r + jj - 1 + h]
-        for y in range(h):
-            out[y] |= src[y]
-    for y in range(h):
-        out[y] = (out[y] & mine[y]) >> ur
-    return out
 
 
 @kernel
