@@ -360,3 +360,10 @@ def test_tile_hsv_is_cvtcolor_for_all_colours() -> None:
     bgr_hsv(bgr[:100].reshape(-1), part.reshape(-1), 10, 90)
     np.testing.assert_array_equal(part[10:90], want[10:90])
     assert (part[:10] == 7).all() and (part[90:] == 7).all()
+
+
+def test_window_leaving_its_image_is_refused() -> None:
+    bgr = np.zeros((20, 30, 3), np.uint8)
+    for box in ((0, 0, 31, 10), (0, 15, 10, 21), (-1, 0, 10, 10), (5, 5, 5, 10)):
+        with pytest.raises(ValueError, match="empty or leaves"):
+            gate_windows([(bgr, [(0, hsv_boxes(MARKERS[1]), box, 3)])], 2)
