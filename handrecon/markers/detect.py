@@ -130,8 +130,8 @@ class Window:
     start: tuple[float, float]
     blob: Blob | None = None
     others: list[Blob] = field(default_factory=list)
-    # The blob's limb fit to come: (blobmask, tile, col, w, h, crop x0, y0, x1, y1 px in
-    # the window, area px, window corner x0, y0 raw px, start x, y raw px); see _take.
+    # The blob's limb fit to come: (blobmask, tile, its limb.limb_fit row, the window's
+    # column in the tile, corner x0, y0 raw px, start x, y raw px); see _take.
     _job: tuple | None = None
 
 
@@ -384,7 +384,11 @@ class Detector:
                     u, v, fitted = ox + c[0], oy + c[1], True
             if self.cfg.limb_centre:
                 w.blob = Blob(None, cen, area, math.sqrt(area / math.pi), window, fitted=fitted)
-                w._job = (blobmask, g.tile, col, wd, h, cx0, cy0, cx1, cy1, o[q + 4], x0, y0, u, v)
+                # In the tile: the window's corner (x0, y0) is at (col, 0), and its part of the
+                # blob mask holds its blob alone, whose box bounds the mask there.
+                row = (col, 0, col + wd - 1, h - 1, u - x0 + col, v - y0, area,
+                       col + bx, by, col + bx + bw - 1, by + bh - 1)
+                w._job = (blobmask, g.tile, row, col, x0, y0, u, v)
             else:
                 w.blob = Blob(np.array((u, v)), cen, area, math.sqrt(area / math.pi), window, fitted=fitted)
 
@@ -465,19 +469,12 @@ class Detector:
             mask = todo[0]._job[0]  # one batch per gate call (its tile and blob mask)
             group = [w for w in todo if w._job[0] is mask]
             todo = [w for w in todo if w._job[0] is not mask] if len(group) < len(todo) else []
-            rows = []
-            for w in group:
-                _, _, col, wd, h, cx0, cy0, cx1, cy1, area, x0, y0, u, v = w._job
-                if area >= MIN_BLOB_PX:
-                    # In the tile: the window's corner (x0, y0) is at (col, 0), and its part of
-                    # the blob mask holds its blob alone, within the crop.
-                    rows.append((col, 0, col + wd - 1, h - 1, u - x0 + col, v - y0, area,
-                                 col + cx0, cy0, col + cx1 - 1, cy1 - 1))
+            rows = [w._job[2] for w in group if w._job[2][6] >= MIN_BLOB_PX]
             fits = iter(limb_fit(group[0]._job[1], mask, np.array(rows, np.float64)).tolist() if rows else ())
             for w in group:
-                _, _, col, _, _, _, _, _, _, area, x0, y0, u, v = w._job
+                _, _, row, col, x0, y0, u, v = w._job
                 b, vm = w.blob, w.vm
-                c = next(fits) if area >= MIN_BLOB_PX else None
+                c = next(fits) if row[6] >= MIN_BLOB_PX else None
                 whole = vm.whole_area
                 if c is not None and c[2] == c[2] and not c[2] * c[2] < 0.55 * whole / math.pi:
                     x, y = c[0] - col + x0, c[1] + y0

@@ -187,6 +187,7 @@ def _fit_limbs(S, jc, it, c0, Ji, r0, J):
     out = np.full((N, 3), np.nan)
     te = np.empty(K)
     wt = np.empty(K)
+    tb = np.empty(K)  # the measured te, sorted
     ok = np.zeros(K, np.bool_)
     for n in range(N):
         for k in range(K):
@@ -239,8 +240,18 @@ def _fit_limbs(S, jc, it, c0, Ji, r0, J):
         # Fit te = r + a cos + b sin (a circle centred (a, b) from the start, to first
         # order: the neglected term is mostly a cos 2 theta ripple, which moves r, not the
         # centre) by least squares reweighted with Tukey's biweight, from the median.
-        med = np.sort(te[ok])[m // 2]
-        r, a, b = med, 0.0, 0.0
+        # (by insertion into a kept buffer: np.sort of te[ok] allocated twice per item, and
+        # took longer than the fit's three rounds)
+        i = 0
+        for k in range(K):
+            if ok[k]:
+                v, i = te[k], i + 1
+                j = i - 1
+                while j > 0 and tb[j - 1] > v:
+                    tb[j] = tb[j - 1]
+                    j -= 1
+                tb[j] = v
+        r, a, b = tb[m // 2], 0.0, 0.0
         for _ in range(ROUNDS):
             s0 = s1 = s2 = s11 = s12 = s22 = y0 = y1 = y2 = 0.0
             for k in range(K):
