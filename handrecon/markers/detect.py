@@ -279,14 +279,16 @@ class Detector:
         """
         if not jobs:
             return
-        cfg, g0 = self.cfg, jobs[0][1]
+        cfg, g0, slots = self.cfg, jobs[0][1], self._slot
+        min_px, min_frac = cfg.min_pixels, cfg.min_area_fraction
         iw, fw = [], []
         for w, g, start, v, _ in jobs:
             vm = w.vm
-            slot, lo = self._slot[vm.name]
+            slot, lo = slots[vm.name]
+            a = vm.area
             iw.append((g.mcol, int(g.opened), g.col, g.w, g.h, slot + v, 0, 0, 0, 0, 0))
-            fw.append((start[0] - w.box[0], start[1] - w.box[1], max(cfg.min_pixels, cfg.min_area_fraction * vm.area),
-                       vm.area, lo, vm.radius))
+            fw.append((start[0] - w.box[0], start[1] - w.box[1], max(min_px, min_frac * a), a, lo,
+                       max(2.0, math.sqrt(max(a, 1.0) / math.pi))))  # vm.radius
         n = len(jobs)
         th, tw = g0.tile.shape[:2]
         blobmask = np.zeros((th, tw), np.uint8)
@@ -464,13 +466,14 @@ class Detector:
         """Move each window blob's centre onto its ball's limb (:func:`limb.limb_fit`), all
         windows of a gate call in one batch; the limb radius becomes the blob's radius. A
         blob without a limb keeps its start as centre."""
-        todo = [w for w in windows if w._job is not None]
-        while todo:
-            mask = todo[0]._job[0]  # one batch per gate call (its tile and blob mask)
-            group = [w for w in todo if w._job[0] is mask]
-            todo = [w for w in todo if w._job[0] is not mask] if len(group) < len(todo) else []
+        groups: dict[int, list[Window]] = {}  # one batch per gate call (its tile and blob mask)
+        for w in windows:
+            if w._job is not None:
+                groups.setdefault(id(w._job[0]), []).append(w)
+        for group in groups.values():
+            mask, tile = group[0]._job[:2]
             rows = [w._job[2] for w in group if w._job[2][6] >= MIN_BLOB_PX]
-            fits = iter(limb_fit(group[0]._job[1], mask, np.array(rows, np.float64)).tolist() if rows else ())
+            fits = iter(limb_fit(tile, mask, np.array(rows, np.float64)).tolist() if rows else ())
             for w in group:
                 _, _, row, col, x0, y0, u, v = w._job
                 b, vm = w.blob, w.vm
