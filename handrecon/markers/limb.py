@@ -166,9 +166,12 @@ def _limb_samples(mask, it):
                     break
             if jc[r] < 0:
                 continue
+            # (jc[r] and the item's values in locals, and STEP j for the table's _STEPS[j],
+            # the same float32: a loop the compiler can vectorize)
+            jr, c0n, base = jc[r], c0[n], r * _NQ
             for q in range(_NQ):
-                j = min(max(jc[r] + _Q[q], 0), J - 1)
-                xs[r * _NQ + q], ys[r * _NQ + q] = _ray_point(dx, dy, c0[n] - _STEPS[j], lim, n)
+                j = min(max(jr + _Q[q], 0), J - 1)
+                xs[base + q], ys[base + q] = _ray_point(dx, dy, c0n - np.float32(j) * np.float32(STEP), lim, n)
     return jc, xs, ys, c0, Ji, r0, J
 
 
