@@ -192,6 +192,7 @@ def _fit_limbs(S, jc, it, c0, Ji, r0, J):
     wt = np.empty(K)
     tb = np.empty(K)  # the measured te, sorted
     ok = np.zeros(K, np.bool_)
+    Sf = S.reshape(-1)  # flat, indexed unsigned: no negative-index checks
     for n in range(N):
         for k in range(K):
             r = n * K + k
@@ -204,10 +205,10 @@ def _fit_limbs(S, jc, it, c0, Ji, r0, J):
             # The first steepest colour step over +-GAP samples, outer positions first.
             best, bi = -1, 0
             for i in range(_NS):
-                p = s0 + _P0 + i
+                p = np.uint64(4 * (s0 + _P0 + i))
                 v = 0
                 for c in range(3):
-                    e = np.int64(S[p + 2 * GAP, c]) - np.int64(S[p, c])
+                    e = np.int64(Sf[p + np.uint64(8 * GAP + c)]) - np.int64(Sf[p + np.uint64(c)])
                     v += e * e
                 if v > best:
                     best, bi = v, i
@@ -221,11 +222,12 @@ def _fit_limbs(S, jc, it, c0, Ji, r0, J):
             dd = 0
             num = 0
             for c in range(3):
-                B = np.int64(S[s0 + ia, c])
-                d = np.int64(S[s0 + ia + _NW - 1, c]) - B
+                pa = np.uint64(4 * (s0 + ia) + c)
+                B = np.int64(Sf[pa])
+                d = np.int64(Sf[pa + np.uint64(4 * (_NW - 1))]) - B
                 tot = 0
-                for q in range(s0 + ia, s0 + ia + _NW):
-                    tot += np.int64(S[q, c])
+                for q in range(_NW):
+                    tot += np.int64(Sf[pa + np.uint64(4 * q)])
                 dd += d * d
                 num += (tot - _NW * B) * d
             if not dd > _DD_MIN:
