@@ -287,8 +287,7 @@ class Detector:
             slot, lo = slots[vm.name]
             a = vm.area
             iw.append((g.mcol, int(g.opened), g.col, g.w, g.h, slot + v, 0, 0, 0, 0, 0))
-            fw.append((start[0] - w.box[0], start[1] - w.box[1], max(min_px, min_frac * a), a, lo,
-                       max(2.0, math.sqrt(max(a, 1.0) / math.pi))))  # vm.radius
+            fw.append((start[0] - w.box[0], start[1] - w.box[1], max(min_px, min_frac * a), a, lo, vm.radius))
         n = len(jobs)
         th, tw = g0.tile.shape[:2]
         blobmask = np.zeros((th, tw), np.uint8)
