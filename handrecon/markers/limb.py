@@ -21,8 +21,10 @@ dim light, 1280x720), against the ball's projected centre: per-view error median
 All markers of a frame pair are refined in one batch, in three calls: a compiled loop
 (:mod:`handrecon.core.jit`) walks each ray to the mask's edge and lays out the samples about it;
 one ``cv2.remap`` reads their colours (its SIMD bilinear is ~4x faster than a compiled
-scalar loop); a second compiled loop finds each ray's limb and fits each circle. As numpy
-calls the same work cost ~60 of them with their overheads (~0.4 ms a pair); now ~0.13 ms.
+scalar loop: OpenCV 5's INTER_LINEAR is float32 with fused multiply-adds, not 4.x's 5-bit
+fixed-point tables, and a kernel matching it to the bit took ~10 ns a point against
+remap's ~2.5); a second compiled loop finds each ray's limb and fits each circle. As numpy
+calls the same work cost ~60 of them with their overheads (~0.4 ms a pair); now ~0.10 ms.
 The walk skips the samples that cannot meet the blob (before the rectangle its nearest
 lookups can land on), and every step keeps the float32 arithmetic and the rounding of the
 numpy and OpenCV calls it replaced: centres agree with them to 1e-13 px.
