@@ -181,8 +181,8 @@ def _limb_samples(mask, it):
 def _fit_limbs(S, jc, it, c0, Ji, r0, J):
     """The limb point on each ray and the circle fit of each item (see :func:`limb_centres`).
 
-    S (R NQ, 4) uint8: the colours (BGR, and a channel not used) at :func:`_limb_samples`'
-    points; jc, c0, Ji, r0, J: what it returned; it (N, 11) its items. Returns (N, 3)
+    S (R NQ, 4) uint8, C-contiguous: the colours (BGR, and a channel not used) at
+    :func:`_limb_samples`' points; jc, c0, Ji, r0, J: what it returned; it (N, 11) its items. Returns (N, 3)
     float64: the centre x, y and radius px of each item's circle, NaN where refused (fewer
     than MIN_RAYS rays with a measurable limb, under 6 of them on the circle, or a circle
     much larger than a whole blob: not this marker's limb).
@@ -252,12 +252,12 @@ def _fit_limbs(S, jc, it, c0, Ji, r0, J):
         i = 0
         for k in range(K):
             if ok[k]:
-                v, i = te[k], i + 1
-                j = i - 1
-                while j > 0 and tb[j - 1] > v:
+                tk, j = te[k], i
+                while j > 0 and tb[j - 1] > tk:
                     tb[j] = tb[j - 1]
                     j -= 1
-                tb[j] = v
+                tb[j] = tk
+                i += 1
         r, a, b = tb[m // 2], 0.0, 0.0
         for _ in range(ROUNDS):
             s0 = s1 = s2 = s11 = s12 = s22 = y0 = y1 = y2 = 0.0
