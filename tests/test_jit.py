@@ -11,7 +11,7 @@ from handrecon.tracking.tracker import warm_up
 def test_after_a_warm_up_the_tracking_kernels_are_cached():
     assert numba.config.CACHE_DIR  # a writable folder was found
     warm_up()
-    assert compiled_before("window_gate", "limb", "blob_moments", "look", "search")
+    assert compiled_before("window_gate", "limb", "blob_moments", "look", "search", "search_scan")
     assert not compiled_before("window_gate", "no_such_module")
 
 

@@ -21,6 +21,8 @@ import numpy as np
 
 from handrecon.core.jit import kernel
 from handrecon.markers.colors import ColorModel
+from handrecon.markers.search_scan import HDIV, SDIV, coarse_patches, opened_patch, row_halves
+from handrecon.markers.search_scan import warm_up as _warm_scan
 from handrecon.markers.segment import (blob_stats, channel_luts, fns_bits, forward_neighbour_filter, gate_bits,
                                        ring_fraction, skin_mask, words_per_row)
 
@@ -28,6 +30,7 @@ MAX_CANDIDATES = 9  # per marker and region: more are look-alikes the labelling 
 _COARSE_MIN_AREA = 140 * 140  # px: smaller boxes are searched at full resolution at once
 _COARSE_MAX_BOXES = 24  # more colour patches than this: one full-resolution pass is cheaper
 _KERNELS = {k: cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)) for k in (3, 5, 7)}
+_HALVES = {k: row_halves(se) for k, se in _KERNELS.items()}  # the same ellipses for the kernels
 
 
 @dataclass
@@ -69,7 +72,8 @@ def find_candidates(bgr: np.ndarray, model: ColorModel, names: list[str], lut: n
         if rw * rh >= _COARSE_MIN_AREA:
             k = kernel_size or (5 if bgr.shape[1] >= 480 else 3)
             boxes = _colour_patches(bgr[ry:ry + rh, rx:rx + rw], model, names, lut,
-                                    pad=k + coarse_step + 1, step=coarse_step)
+                                    pad=k + coarse_step + 1, step=coarse_step,
+                                    origin=(bgr, rx, ry) if min(rx, ry) >= 0 and bgr.flags.c_contiguous else None)
             if boxes is not None:
                 merged: dict[str, list[Candidate]] = {n: [] for n in names}
                 for bx, by, bw, bh in boxes:
@@ -84,10 +88,15 @@ def find_candidates(bgr: np.ndarray, model: ColorModel, names: list[str], lut: n
     if kernel_size is None:
         # The opening's size follows the camera's resolution, not the searched box's.
         kernel_size = 5 if bgr.shape[1] >= 480 else 3
+    L = min_extent if min_extent > 2 else 0
     if region is not None:
         rx, ry, rw, rh = region
         if rw < 2 or rh < 2:
             return {n: [] for n in names}
+        if len(names) == 1 and not L and not skin and min(rx, ry) >= 0 and bgr.flags.c_contiguous:
+            # A lost marker's search patch: gate, opening and labelling in one compiled call.
+            return {names[0]: _scanned_blobs(bgr, region, lut, model.all_names().index(names[0]), kernel_size,
+                                             max_n, radius)}
         out = find_candidates(bgr[ry:ry + rh, rx:rx + rw], model, names, lut, None, kernel_size, False,
                               max_n=max_n, min_extent=min_extent, radius=radius, skin=skin)
         for cs in out.values():
@@ -98,10 +107,9 @@ def find_candidates(bgr: np.ndarray, model: ColorModel, names: list[str], lut: n
     all_names = model.all_names()
     hsv = cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)
     k = kernel_size
-    # The opening below keeps only pixels covered by a whole k x k disc of accepted pixels,
-    # and every pixel of such a disc lies on a forward run of extent >= 2: for L <= 2 the
-    # neighbour search would remove nothing the opening keeps (exactly), so skip it.
-    L = min_extent if min_extent > 2 else 0
+    # (L: the opening below keeps only pixels covered by a whole k x k disc of accepted
+    # pixels, and every pixel of such a disc lies on a forward run of extent >= 2: for
+    # L <= 2 the neighbour search would remove nothing the opening keeps, so it is skipped.)
     if len(names) == 1:  # a lost marker's search: its one plane in one compiled pass
         masks = [plane_mask(hsv, lut, all_names.index(names[0]), L)]
     else:
@@ -128,10 +136,12 @@ def find_candidates(bgr: np.ndarray, model: ColorModel, names: list[str], lut: n
 
 
 def _colour_patches(bgr: np.ndarray, model: ColorModel, names: list[str], lut: np.ndarray,
-                    pad: int, step: int = 2) -> list[tuple[int, int, int, int]] | None:
+                    pad: int, step: int = 2, origin: tuple[np.ndarray, int, int] | None = None
+                    ) -> list[tuple[int, int, int, int]] | None:
     """Disjoint boxes (x, y, w, h) in ``bgr``'s pixels around every patch of the named
     markers' colours, from a gate on every ``step``-th pixel (half or quarter resolution);
-    None when there are too many patches.
+    None when there are too many patches. ``origin``: (the C-contiguous image ``bgr`` is
+    a crop of, the crop's x, y px), which lets one marker's gate run compiled.
 
     The coarse gate is dilated before labelling so that nearby samples of one patch join;
     ``pad`` (px) covers the unsampled rows and columns at its edge.
@@ -140,21 +150,24 @@ def _colour_patches(bgr: np.ndarray, model: ColorModel, names: list[str], lut: n
     # Sampled pixels, not averages: they gate exactly as at full resolution (no colours
     # blended with the background), and a marker disc that survives the later opening
     # always contains some of them.
-    small = _every(bgr, step)
     all_names = model.all_names()
-    want = 0
-    for n in names:
-        want |= 1 << all_names.index(n)
-    hsv = cv2.cvtColor(small, cv2.COLOR_BGR2HSV)
-    if len(names) == 1:
-        m = plane_mask(hsv, lut, all_names.index(names[0]), 0)
+    if len(names) == 1 and origin is not None:  # one plane, compiled (search_scan)
+        n, stats = coarse_patches(origin[0], int(origin[1]), int(origin[2]), W, H, step, _lut3(lut),
+                                  all_names.index(names[0]), _HALVES[3], SDIV, HDIV)
     else:
-        m = cv2.compare(gate_bits(hsv, lut) & np.uint8(want), 0, cv2.CMP_GT)
-    m = cv2.dilate(m, _KERNELS[3])
-    n, _, stats, _ = blob_stats(m)
+        small = _every(bgr, step)
+        want = 0
+        for nm in names:
+            want |= 1 << all_names.index(nm)
+        hsv = cv2.cvtColor(small, cv2.COLOR_BGR2HSV)
+        if len(names) == 1:
+            m = plane_mask(hsv, lut, all_names.index(names[0]), 0)
+        else:
+            m = cv2.compare(gate_bits(hsv, lut) & np.uint8(want), 0, cv2.CMP_GT)
+        m = cv2.dilate(m, _KERNELS[3])
+        n, _, stats, _ = blob_stats(m)
     boxes = []
-    for i in range(1, n):
-        x, y, w, h, a = stats[i]
+    for x, y, w, h, a in stats[1:n].tolist():
         if a < 9:  # 3 x 3 after the dilation: not even one half-resolution pixel inside
             continue
         boxes.append([max(0, step * x - pad), max(0, step * y - pad),
@@ -222,6 +235,7 @@ def warm_up() -> None:
     lut = np.zeros((256, 1, 3), np.uint8)
     for L in (0, 3):
         plane_mask(hsv, lut, 0, L)
+    _warm_scan()
 
 
 def _every(bgr: np.ndarray, step: int) -> np.ndarray:
@@ -254,6 +268,27 @@ def _skin_around(hsv: np.ndarray, uv, r: float, outer: float = 2.6) -> float:
     return ring_fraction(skin_mask(hsv[y0:y1, x0:x1]), (uv[0] - x0, uv[1] - y0), r, outer=outer)
 
 
+def _scanned_blobs(bgr: np.ndarray, region: tuple[int, int, int, int], lut: np.ndarray, bit: int, k: int,
+                   max_n: int, radius: tuple[float, float] | None) -> list[Candidate]:
+    """:func:`find_candidates` of one marker (bit ``bit``) in ``region`` (x, y, w, h) of a
+    C-contiguous raw BGR image, without the neighbour search or the skin: its gate, the
+    opening and the labelling by :func:`.search_scan.opened_patch`, the blobs judged as
+    :func:`blobs` judges them, in the image's pixels."""
+    rx, ry, rw, rh = (int(c) for c in region)
+    rw, rh = min(rw, bgr.shape[1] - rx), min(rh, bgr.shape[0] - ry)  # as a crop of the image clips it
+    n, lab, stats, cents, (bx, by, _, _) = opened_patch(bgr, rx, ry, rw, rh, _lut3(lut), bit, _HALVES[k], SDIV, HDIV)
+    cs = _judged(n, lab, stats, cents, bx, by, max_n, 8, max(3.0, 0.9 * k), radius)
+    for c in cs:  # (the same float steps as the crop's search moved to the image)
+        c.uv = c.uv + (rx, ry)
+        c.bbox = (c.bbox[0] + rx, c.bbox[1] + ry, c.bbox[2], c.bbox[3])
+    return cs
+
+
+def _lut3(lut: np.ndarray) -> np.ndarray:
+    """The (256, 1, 3) channel LUT as the (256, 3) C-order array the kernels take."""
+    return np.ascontiguousarray(lut.reshape(256, 3))
+
+
 def blobs(mask: np.ndarray, max_n: int = 4, min_area: int = 8, min_disc_r: float = 3.5,
           radius: tuple[float, float] | None = None) -> list[Candidate]:
     """Marker-like blobs of a 0/255 mask: compact connected blobs (fill >= 0.45 of the box,
@@ -266,6 +301,13 @@ def blobs(mask: np.ndarray, max_n: int = 4, min_area: int = 8, min_disc_r: float
     if bw == 0 or bh == 0:
         return []
     n, lab, stats, cents = blob_stats(mask[by:by + bh, bx:bx + bw])
+    return _judged(n, lab, stats, cents, bx, by, max_n, min_area, min_disc_r, radius)
+
+
+def _judged(n: int, lab: np.ndarray, stats: np.ndarray, cents: np.ndarray, bx: int, by: int, max_n: int,
+            min_area: int, min_disc_r: float, radius: tuple[float, float] | None) -> list[Candidate]:
+    """:func:`blobs` on a labelling of the mask's box at (bx, by) px (n labels with the
+    background, (h, w) labels, (n, 5) stats, (n, 2) centroids, as OpenCV gives them)."""
     cands = []
     for i in range(1, n):
         x, y, w, h, a = stats[i].tolist()
