@@ -27,6 +27,7 @@ def _masks(rng: np.random.Generator, n: int):
     """Random 0/1 masks: speckle of any density, and smooth blobs (what gates give)."""
     for i in range(n):
         h, w = (int(v) for v in rng.integers(1, 70, 2))
+        w = w if i % 3 else w + 100  # rows of two and three 64-bit words
         if i % 2:
             m = rng.random((h, w)) < rng.uniform(0.05, 0.95)
         else:
@@ -39,18 +40,20 @@ def test_morphology_is_opencvs_with_its_default_border(k: int) -> None:
     se = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
     half = S.row_halves(se)
     for m in _masks(np.random.default_rng(k), 400):
-        m255 = m * 255
-        assert np.array_equal(S._morph(m, half, True) * 255, cv2.erode(m255, se))
-        assert np.array_equal(S._morph(m, half, False) * 255, cv2.dilate(m255, se))
-        opened = S._morph(S._morph(m, half, True), half, False)
-        assert np.array_equal(opened * 255, cv2.morphologyEx(m255, cv2.MORPH_OPEN, se))
+        m255, w = m * 255, m.shape[1]
+        p = S.pack(m)
+        assert np.array_equal(S.unpack(p, w), m)
+        assert np.array_equal(S.unpack(S._morph(p, w, half, True), w) * 255, cv2.erode(m255, se))
+        assert np.array_equal(S.unpack(S._morph(p, w, half, False), w) * 255, cv2.dilate(m255, se))
+        opened = S._morph(S._morph(p, w, half, True), w, half, False)
+        assert np.array_equal(S.unpack(opened, w) * 255, cv2.morphologyEx(m255, cv2.MORPH_OPEN, se))
 
 
 def test_labelling_is_opencvs_bbdt_on_the_box_and_on_the_whole_mask() -> None:
     for m in _masks(np.random.default_rng(7), 1500):
         m255 = m * 255
         bx, by, bw, bh = cv2.boundingRect(m255)
-        n, lab, stats, cents, box = S.label_box(m, True)
+        n, lab, stats, cents, box = S.label_box(S.pack(m), m.shape[1], True, S.CTZ)
         if bw == 0:
             assert n == 1 and box == (0, 0, 0, 0)
             continue
@@ -60,7 +63,7 @@ def test_labelling_is_opencvs_bbdt_on_the_box_and_on_the_whole_mask() -> None:
         assert np.array_equal(lab, rlab) and np.array_equal(stats[1:], rstats[1:])
         assert np.array_equal(cents[1:], rcents[1:])  # to the last bit
         # Numbered as OpenCV numbers them on the whole mask (its blocks start at its corner).
-        n, _, stats, _, (ox, oy, _, _) = S.label_box(m, False)
+        n, _, stats, _, (ox, oy, _, _) = S.label_box(S.pack(m), m.shape[1], False, S.CTZ)
         rn, _, rstats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(m255, 8, cv2.CV_32S, cv2.CCL_BBDT)
         stats[1:, 0] += ox
         stats[1:, 1] += oy
@@ -81,7 +84,8 @@ def test_gate_is_cvtcolor_and_the_lut_gate_on_every_step_th_pixel() -> None:
         bit = int(rng.integers(0, len(model.all_names())))
         sub = img[y:y + h:step, x:x + w:step]
         want = (gate_bits(cv2.cvtColor(np.ascontiguousarray(sub), cv2.COLOR_BGR2HSV), lut) >> bit) & 1
-        got = S._gate(img, x, y, -(-h // step), -(-w // step), step, lut3, bit, S.SDIV, S.HDIV)
+        ws = -(-w // step)
+        got = S.unpack(S._gate(img, x, y, -(-h // step), ws, step, lut3, bit, S.SDIV, S.HDIV), ws)
         assert np.array_equal(got, want)
 
 

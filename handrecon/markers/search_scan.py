@@ -69,11 +69,12 @@ def hsv_image(bgr, sdiv, hdiv):  # pragma: no cover (compiled)
 
 @kernel
 def _gate(bgr, x0, y0, h, w, step, lut, bit, sdiv, hdiv):  # pragma: no cover (compiled)
-    """(h, w) uint8 0/1: pixel (y0 + step i, x0 + step j) of the raw BGR image passes
-    marker ``bit``'s gate (the LUT of :func:`segment.channel_luts`, (256, 3)): its value,
-    saturation and hue, each as cv2.COLOR_BGR2HSV gives it (:func:`hsv_pixel`), tested in
-    that order (most pixels fail on the cheap first two)."""
-    m = np.zeros((h, w), np.uint8)
+    """(h, nw) uint64 packed rows (pixel j at bit j % 64 of word j // 64, zero beyond w):
+    pixel (y0 + step i, x0 + step j) of the raw BGR image passes marker ``bit``'s gate
+    (the LUT of :func:`segment.channel_luts`, (256, 3)): its value, saturation and hue,
+    each as cv2.COLOR_BGR2HSV gives it (:func:`hsv_pixel`), tested in that order (most
+    pixels fail on the cheap first two)."""
+    m = np.zeros((h, (w + 63) // 64), np.uint64)
     b8 = np.uint8(1 << bit)
     half = 1 << (_HSV_SHIFT - 1)
     for i in range(h):
@@ -97,65 +98,145 @@ def _gate(bgr, x0, y0, h, w, step, lut, bit, sdiv, hdiv):  # pragma: no cover (c
             if hh < 0:
                 hh += 180
             if lut[hh, 0] & b8:
-                m[i, j] = 1
+                m[i, j >> 6] |= np.uint64(1) << np.uint64(j & 63)
     return m
 
 
 @kernel
-def _rows(m, k, erode):  # pragma: no cover (compiled)
-    """Each row of a 0/1 mask eroded (AND; beyond the row: set) or dilated (OR; beyond
-    the row: unset) over columns -k..k."""
+def pack(m):  # pragma: no cover (compiled)
+    """(h, w) 0/non-zero mask -> (h, (w + 63) // 64) uint64 packed rows (as :func:`_gate`)."""
     h, w = m.shape
-    out = m.copy()
+    out = np.zeros((h, (w + 63) // 64), np.uint64)
     for y in range(h):
-        o, r = out[y], m[y]
-        for dx in range(-k, k + 1):
-            if dx == 0:
-                continue
-            lo, hi = max(0, -dx), min(w, w - dx)
-            if erode:
-                for x in range(lo, hi):
-                    o[x] &= r[x + dx]
-            else:
-                for x in range(lo, hi):
-                    o[x] |= r[x + dx]
+        for x in range(w):
+            if m[y, x]:
+                out[y, x >> 6] |= np.uint64(1) << np.uint64(x & 63)
     return out
 
 
 @kernel
-def _morph(m, half, erode):  # pragma: no cover (compiled)
-    """Erosion or dilation of a 0/1 mask by the symmetric structuring element whose row
-    dy (-r..r, r = len(half) // 2) spans columns -half[dy + r]..half[dy + r]. Pixels
-    beyond the mask are not there, as with OpenCV's default border: set for an erosion,
-    unset for a dilation."""
-    h, w = m.shape
+def unpack(p, w):  # pragma: no cover (compiled)
+    """Packed rows (:func:`pack`) -> (h, w) uint8 0/1."""
+    h = p.shape[0]
+    out = np.zeros((h, w), np.uint8)
+    for y in range(h):
+        for x in range(w):
+            out[y, x] = (p[y, x >> 6] >> np.uint64(x & 63)) & np.uint64(1)
+    return out
+
+
+@kernel
+def _rows(p, w, k, erode):  # pragma: no cover (compiled)
+    """Each packed row (w pixels) eroded (AND; beyond the row: set) or dilated (OR;
+    beyond the row: unset) over columns -k..k, 0 <= k < 64; zero beyond w."""
+    h, nw = p.shape
+    ones = ~np.uint64(0)
+    fill = ones if erode else np.uint64(0)
+    tail = w - 64 * (nw - 1)  # pixels in the last word
+    last = ones if tail == 64 else (np.uint64(1) << np.uint64(tail)) - np.uint64(1)
+    out = np.empty((h, nw), np.uint64)
+    row = np.empty(nw + 2, np.uint64)  # the row with a word of border either side
+    for y in range(h):
+        row[0] = fill
+        row[nw + 1] = fill
+        for i in range(nw):
+            row[i + 1] = p[y, i]
+        if erode:
+            row[nw] |= ~last
+        for i in range(nw):
+            acc = row[i + 1]
+            for d in range(1, k + 1):
+                sd, sc = np.uint64(d), np.uint64(64 - d)
+                right = (row[i + 1] >> sd) | (row[i + 2] << sc)  # bit x: pixel x + d
+                left = (row[i + 1] << sd) | (row[i] >> sc)  # bit x: pixel x - d
+                if erode:
+                    acc &= right & left
+                else:
+                    acc |= right | left
+            out[y, i] = acc
+        out[y, nw - 1] &= last
+    return out
+
+
+@kernel
+def _morph(p, w, half, erode):  # pragma: no cover (compiled)
+    """Erosion or dilation of packed rows (w pixels) by the symmetric structuring element
+    whose row dy (-r..r, r = len(half) // 2) spans columns -half[dy + r]..half[dy + r].
+    Pixels beyond the mask are not there, as with OpenCV's default border: set for an
+    erosion, unset for a dilation."""
+    h, nw = p.shape
     r = len(half) // 2
     kmax = 0
     for i in range(len(half)):
         kmax = max(kmax, half[i])
-    rows = np.empty((kmax + 1, h, w), np.uint8)  # per half-width, the rows' result
+    rows = np.empty((kmax + 1, h, nw), np.uint64)  # per half-width, the rows' result
     done = np.zeros(kmax + 1, np.bool_)
     for i in range(len(half)):
         k = half[i]
         if not done[k]:
-            rows[k] = _rows(m, k, erode)
+            rows[k] = _rows(p, w, k, erode)
             done[k] = True
-    out = np.empty((h, w), np.uint8)
+    out = np.empty((h, nw), np.uint64)
     for y in range(h):
-        o = out[y]
-        o[:] = 1 if erode else 0
-        for dy in range(-r, r + 1):
-            yy = y + dy
-            if yy < 0 or yy >= h:
-                continue
-            src = rows[half[dy + r], yy]
-            if erode:
-                for x in range(w):
-                    o[x] &= src[x]
-            else:
-                for x in range(w):
-                    o[x] |= src[x]
+        for i in range(nw):
+            acc = ~np.uint64(0) if erode else np.uint64(0)
+            for dy in range(-r, r + 1):
+                yy = y + dy
+                if 0 <= yy < h:
+                    if erode:
+                        acc &= rows[half[dy + r], yy, i]
+                    else:
+                        acc |= rows[half[dy + r], yy, i]
+            out[y, i] = acc
     return out
+
+
+_DEBRUIJN = np.uint64(0x03F79D71B4CB0A89)
+CTZ = np.zeros(64, np.int64)
+for _i in range(64):
+    CTZ[((1 << _i) * 0x03F79D71B4CB0A89 % (1 << 64)) >> 58] = _i
+
+
+@kernel
+def _ctz(x, table):  # pragma: no cover (compiled)
+    """Index of the lowest set bit of a non-zero uint64 (de Bruijn multiplication)."""
+    return table[((x & (~x + np.uint64(1))) * _DEBRUIJN) >> np.uint64(58)]
+
+
+@kernel
+def _runs(p, w, table):  # pragma: no cover (compiled)
+    """The runs of set pixels of packed rows: (k, 3) int64 row, first and last column,
+    in raster order, and (h + 1,) int64 offsets (row y's runs: first[y]:first[y + 1])."""
+    h, nw = p.shape
+    runs = np.empty((h * ((w + 1) // 2) + 1, 3), np.int64)
+    first = np.empty(h + 1, np.int64)
+    n = 0
+    ones = ~np.uint64(0)
+    for y in range(h):
+        first[y] = n
+        i, off = 0, 0  # scan position: word i, bits below off done
+        while i < nw:
+            word = p[y, i] & (ones << np.uint64(off)) if off < 64 else np.uint64(0)
+            if word == 0:
+                i, off = i + 1, 0
+                continue
+            s = 64 * i + _ctz(word, table)
+            # The run's end: the first unset bit from s on, across words.
+            j, b = i, s - 64 * i
+            while True:
+                rest = ~p[y, j] & (ones << np.uint64(b))
+                if rest != 0:
+                    e = 64 * j + _ctz(rest, table) - 1
+                    break
+                j, b = j + 1, 0
+                if j == nw:
+                    e = 64 * nw - 1
+                    break
+            runs[n, 0], runs[n, 1], runs[n, 2] = y, s, e
+            n += 1
+            i, off = (e + 1) // 64, (e + 1) % 64
+    first[h] = n
+    return runs[:n], first
 
 
 @kernel
@@ -167,97 +248,74 @@ def _find(parent, i):  # pragma: no cover (compiled)
 
 
 @kernel
-def label_box(m, box_blocks):  # pragma: no cover (compiled)
-    """8-connected blobs of a 0/1 (or 0/255) mask, labelled on the mask's bounding box:
-    (n with the background, (h, w) int32 labels over the box, (n, 5) int32 stats x, y,
-    w, h, area px and (n, 2) float64 centroids, both in the box's pixels, the box (x, y,
-    w, h) in the mask's). Row 0: the background (zero: its stats are not kept). Blobs
-    are numbered as OpenCV's BBDT labelling numbers them when it labels the box
-    (``box_blocks``) or the whole mask (its 2 x 2 blocks start at the mask's corner)."""
-    H, W = m.shape
-    bx0, by0, bx1, by1 = W, H, -1, -1
-    for y in range(H):
-        for x in range(W):
-            if m[y, x]:
-                bx0, bx1 = min(bx0, x), max(bx1, x)
-                by0, by1 = min(by0, y), max(by1, y)
-    if bx1 < 0:
+def label_box(p, w, box_blocks, table):  # pragma: no cover (compiled)
+    """8-connected blobs of packed rows (w pixels), labelled on their bounding box: (n
+    with the background, (bh, bw) int32 labels over the box, (n, 5) int32 stats x, y, w,
+    h, area px and (n, 2) float64 centroids, both in the box's pixels, the box (x, y, w,
+    h) in the mask's). Row 0: the background (zero: its stats are not kept). Blobs are
+    numbered as OpenCV's BBDT labelling numbers them when it labels the box
+    (``box_blocks``) or the whole mask (its 2 x 2 blocks start at the mask's corner):
+    by the first block, in raster order of blocks, that holds a pixel of theirs."""
+    runs, first = _runs(p, w, table)
+    nr = runs.shape[0]
+    h = p.shape[0]
+    if nr == 0:
         return (1, np.zeros((0, 0), np.int32), np.zeros((1, 5), np.int32), np.zeros((1, 2), np.float64),
                 (0, 0, 0, 0))
-    w, h = bx1 - bx0 + 1, by1 - by0 + 1
-    prov = np.zeros((h, w), np.int64)
-    parent = np.zeros(h * w + 1, np.int64)
-    nl = 0
-    for y in range(h):
-        for x in range(w):
-            if m[by0 + y, bx0 + x] == 0:
-                continue
-            lab = 0
-            for dy, dx in ((-1, -1), (-1, 0), (-1, 1), (0, -1)):
-                yy, xx = y + dy, x + dx
-                if yy < 0 or xx < 0 or xx >= w:
-                    continue
-                q = prov[yy, xx]
-                if q == 0:
-                    continue
-                if lab == 0:
-                    lab = _find(parent, q)
-                else:
-                    a, b = _find(parent, lab), _find(parent, q)
+    bx0, by0, bx1, by1 = w, h, -1, -1
+    for i in range(nr):
+        by0, by1 = min(by0, runs[i, 0]), max(by1, runs[i, 0])
+        bx0, bx1 = min(bx0, runs[i, 1]), max(bx1, runs[i, 2])
+    ox, oy = (bx0, by0) if box_blocks else (0, 0)
+    parent = np.arange(nr, dtype=np.int64)
+    for y in range(1, h):
+        for i in range(first[y], first[y + 1]):
+            s, e = runs[i, 1], runs[i, 2]
+            for j in range(first[y - 1], first[y]):  # the runs above it that touch it
+                if runs[j, 2] >= s - 1 and runs[j, 1] <= e + 1:
+                    a, b = _find(parent, i), _find(parent, j)
                     if a < b:
                         parent[b] = a
-                        lab = a
                     elif b < a:
                         parent[a] = b
-                        lab = b
-            if lab == 0:
-                nl += 1
-                parent[nl] = nl
-                lab = nl
-            prov[y, x] = lab
-    # Each blob's first 2 x 2 block in raster order of blocks: OpenCV's numbering.
-    ox, oy = (0, 0) if box_blocks else (bx0 % 2, by0 % 2)
-    nbx = (w + 3) // 2
-    first = np.full(nl + 1, (h + 3) * nbx, np.int64)
-    for y in range(h):
-        for x in range(w):
-            q = prov[y, x]
-            if q:
-                root = _find(parent, q)
-                key = ((y + oy) // 2) * nbx + (x + ox) // 2
-                if key < first[root]:
-                    first[root] = key
-    roots = np.empty(nl, np.int64)
-    keys = np.empty(nl, np.int64)
+    nbx = (bx1 - ox) // 2 + 1
+    key = np.full(nr, (h + 2) * (nbx + 1), np.int64)
+    for i in range(nr):
+        root = _find(parent, i)
+        k = ((runs[i, 0] - oy) // 2) * nbx + (runs[i, 1] - ox) // 2
+        if k < key[root]:
+            key[root] = k
+    roots = np.empty(nr, np.int64)
     n = 0
-    for i in range(1, nl + 1):
+    for i in range(nr):
         if parent[i] == i:
-            roots[n], keys[n] = i, first[i]
+            roots[n] = i
             n += 1
-    order = np.argsort(keys[:n], kind="mergesort")
-    final = np.zeros(nl + 1, np.int64)
+    rk = np.empty(n, np.int64)
+    for k in range(n):
+        rk[k] = key[roots[k]]
+    order = np.argsort(rk, kind="mergesort")
+    final = np.zeros(nr, np.int64)
     for k in range(n):
         final[roots[order[k]]] = k + 1
-    labels = np.zeros((h, w), np.int32)
+    bw, bh = bx1 - bx0 + 1, by1 - by0 + 1
+    labels = np.zeros((bh, bw), np.int32)
     st = np.zeros((n + 1, 5), np.int64)
     sx = np.zeros(n + 1, np.int64)
     sy = np.zeros(n + 1, np.int64)
     for k in range(1, n + 1):
-        st[k, 0], st[k, 1] = w, h
-    for y in range(h):
-        for x in range(w):
-            q = prov[y, x]
-            if q == 0:
-                continue
-            k = final[_find(parent, q)]
-            labels[y, x] = k
-            st[k, 0] = min(st[k, 0], x)
-            st[k, 1] = min(st[k, 1], y)
-            st[k, 2] = max(st[k, 2], x)
-            st[k, 3] = max(st[k, 3], y)
-            st[k, 4] += 1
-            sx[k] += x
-            sy[k] += y
+        st[k, 0], st[k, 1] = bw, bh
+    for i in range(nr):
+        k = final[_find(parent, i)]
+        y, s, e = runs[i, 0] - by0, runs[i, 1] - bx0, runs[i, 2] - bx0
+        labels[y, s:e + 1] = k
+        st[k, 0] = min(st[k, 0], s)
+        st[k, 1] = min(st[k, 1], y)
+        st[k, 2] = max(st[k, 2], e)
+        st[k, 3] = max(st[k, 3], y)
+        st[k, 4] += e - s + 1
+        sx[k] += (s + e) * (e - s + 1) // 2
+        sy[k] += y * (e - s + 1)
     stats = np.zeros((n + 1, 5), np.int32)
     cents = np.zeros((n + 1, 2), np.float64)
     for k in range(1, n + 1):
@@ -267,17 +325,18 @@ def label_box(m, box_blocks):  # pragma: no cover (compiled)
         stats[k, 4] = a
         cents[k, 0] = sx[k] / a
         cents[k, 1] = sy[k] / a
-    return n + 1, labels, stats, cents, (bx0, by0, w, h)
+    return n + 1, labels, stats, cents, (bx0, by0, bw, bh)
 
 
 @kernel
-def coarse_patches(bgr, x0, y0, w, h, step, lut, bit, cross, sdiv, hdiv):  # pragma: no cover (compiled)
+def coarse_patches(bgr, x0, y0, w, h, step, lut, bit, cross, sdiv, hdiv, table):  # pragma: no cover (compiled)
     """The coarse pass of a region search: marker ``bit``'s gate on every ``step``-th
     pixel of the region (x0, y0, w, h) of the raw BGR image, dilated by ``cross`` (the
     3 x 3 ellipse's row half-widths), labelled. Returns (n, (n, 5) stats x, y, w, h,
     area) in the sampled grid's pixels, as OpenCV gives them for the whole grid."""
-    m = _morph(_gate(bgr, x0, y0, -(-h // step), -(-w // step), step, lut, bit, sdiv, hdiv), cross, False)
-    n, _, stats, _, (bx, by, _, _) = label_box(m, False)
+    ws = -(-w // step)
+    m = _morph(_gate(bgr, x0, y0, -(-h // step), ws, step, lut, bit, sdiv, hdiv), ws, cross, False)
+    n, _, stats, _, (bx, by, _, _) = label_box(m, ws, False, table)
     for k in range(1, n):
         stats[k, 0] += bx
         stats[k, 1] += by
@@ -285,12 +344,12 @@ def coarse_patches(bgr, x0, y0, w, h, step, lut, bit, cross, sdiv, hdiv):  # pra
 
 
 @kernel
-def opened_patch(bgr, x0, y0, w, h, lut, bit, half, sdiv, hdiv):  # pragma: no cover (compiled)
+def opened_patch(bgr, x0, y0, w, h, lut, bit, half, sdiv, hdiv, table):  # pragma: no cover (compiled)
     """A patch of a region search at full resolution: marker ``bit``'s gate on the region
     (x0, y0, w, h) of the raw BGR image, opened (erosion, dilation) by the ellipse of
     row half-widths ``half``, labelled on its bounding box (:func:`label_box`)."""
     g = _gate(bgr, x0, y0, h, w, 1, lut, bit, sdiv, hdiv)
-    return label_box(_morph(_morph(g, half, True), half, False), True)
+    return label_box(_morph(_morph(g, w, half, True), w, half, False), w, True, table)
 
 
 def row_halves(se: np.ndarray) -> np.ndarray:
@@ -311,5 +370,5 @@ def warm_up() -> None:
     bgr = np.zeros((8, 8, 3), np.uint8)
     lut = np.zeros((256, 3), np.uint8)
     half = row_halves(cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3)))
-    coarse_patches(bgr, 0, 0, 8, 8, 2, lut, 0, half, SDIV, HDIV)
-    opened_patch(bgr, 0, 0, 8, 8, lut, 0, half, SDIV, HDIV)
+    coarse_patches(bgr, 0, 0, 8, 8, 2, lut, 0, half, SDIV, HDIV, CTZ)
+    opened_patch(bgr, 0, 0, 8, 8, lut, 0, half, SDIV, HDIV, CTZ)
