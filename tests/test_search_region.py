@@ -9,7 +9,7 @@ import numpy as np
 from handrecon.markers.detect import clip_box
 from handrecon.stereo.rectify import Rectifier
 from handrecon.tracking.projection import RawProjector
-from handrecon.tracking.search import project_region
+from handrecon.tracking.search import project_region, region_points
 
 
 def _rectifier() -> Rectifier:
@@ -47,3 +47,34 @@ def test_the_region_is_the_box_of_the_finite_projections() -> None:
             assert project_region(X, proj, (480, 640), pad) == _reference(X, proj, (480, 640), pad)
     # Nothing in front of the rig: no box in either view.
     assert project_region(np.array([[0.0, 0.0, -10.0]]), rect, (480, 640), 4.0) == (None, None)
+
+
+def _reference_points(track, reach_points, cfg):
+    """The region's points as the numpy code computed them before the compiled cut."""
+    pred = track.predicted()
+    gate = cfg.motion_gate(track.since + 1)
+    near = reach_points[np.linalg.norm(reach_points - pred, axis=1) <= gate]
+    g = np.linspace(-1.0, 1.0, 5)
+    idx = np.stack(np.meshgrid(*[np.arange(5)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    cells = idx[(g[idx] ** 2).sum(axis=1) <= 1.0001]
+    r = min(gate, 25.0)
+    return np.vstack([near, pred + np.linspace(-r, r, 5)[cells]]) if len(near) else reach_points
+
+
+def test_the_region_points_near_the_prediction_are_the_numpy_codes_to_the_bit() -> None:
+    from handrecon.markers.detect import ViewMarker
+    from handrecon.tracking.state import MarkerTrack, TrackerConfig
+
+    cfg = TrackerConfig()
+    rng = np.random.default_rng(11)
+    cut = 0
+    for i in range(300):
+        t = MarkerTrack("index", (ViewMarker("index", 0), ViewMarker("index", 0)))
+        t.seen, t.since = True, int(rng.integers(0, 8))
+        t.xyz, t.vel = rng.normal(0.0, 40.0, 3) + (0.0, 0.0, 450.0), tuple(rng.normal(0.0, 3.0, 3).tolist())
+        reach = t.xyz + rng.normal(0.0, 20.0 + 30.0 * (i % 4), (int(rng.integers(1, 300)), 3))
+        want = _reference_points(t, reach, cfg)
+        got = region_points(t, reach, [], cfg)
+        assert got.shape == want.shape and np.array_equal(got, want)
+        cut += got is not reach
+    assert 50 < cut < 300  # both branches: a set cut down, and one left whole

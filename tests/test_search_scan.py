@@ -87,6 +87,8 @@ def test_gate_is_cvtcolor_and_the_lut_gate_on_every_step_th_pixel() -> None:
         ws = -(-w // step)
         got = S.unpack(S._gate(img, x, y, -(-h // step), ws, step, lut3, bit, S.SDIV, S.HDIV), ws)
         assert np.array_equal(got, want)
+        if step == 1:
+            assert S.gate_count(img, x, y, w, h, lut3, bit, S.SDIV, S.HDIV) == cv2.countNonZero(want)
 
 
 def test_a_lost_markers_search_is_the_one_opencvs_calls_give() -> None:

@@ -276,7 +276,8 @@ def _scanned_blobs(bgr: np.ndarray, region: tuple[int, int, int, int], lut: np.n
     :func:`blobs` judges them, in the image's pixels."""
     rx, ry, rw, rh = (int(c) for c in region)
     rw, rh = min(rw, bgr.shape[1] - rx), min(rh, bgr.shape[0] - ry)  # as a crop of the image clips it
-    n, lab, stats, cents, (bx, by, _, _) = opened_patch(bgr, rx, ry, rw, rh, _lut3(lut), bit, _HALVES[k], SDIV, HDIV, CTZ)
+    n, lab, stats, cents, (bx, by, _, _) = opened_patch(bgr, rx, ry, rw, rh, _lut3(lut), bit, _HALVES[k], SDIV,
+                                                        HDIV, CTZ)
     cs = _judged(n, lab, stats, cents, bx, by, max_n, 8, max(3.0, 0.9 * k), radius)
     for c in cs:  # (the same float steps as the crop's search moved to the image)
         c.uv = c.uv + (rx, ry)

@@ -103,6 +103,21 @@ def _gate(bgr, x0, y0, h, w, step, lut, bit, sdiv, hdiv):  # pragma: no cover (c
 
 
 @kernel
+def gate_count(bgr, x0, y0, w, h, lut, bit, sdiv, hdiv):  # pragma: no cover (compiled)
+    """How many pixels of the region (x0, y0, w, h) of the raw BGR image pass marker
+    ``bit``'s gate (cvtColor, the LUT gate and countNonZero in one pass)."""
+    p = _gate(bgr, x0, y0, h, w, 1, lut, bit, sdiv, hdiv)
+    n = 0
+    for y in range(p.shape[0]):
+        for i in range(p.shape[1]):
+            word = p[y, i]
+            while word:
+                word &= word - np.uint64(1)
+                n += 1
+    return n
+
+
+@kernel
 def pack(m):  # pragma: no cover (compiled)
     """(h, w) 0/non-zero mask -> (h, (w + 63) // 64) uint64 packed rows (as :func:`_gate`)."""
     h, w = m.shape
@@ -372,3 +387,4 @@ def warm_up() -> None:
     half = row_halves(cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3)))
     coarse_patches(bgr, 0, 0, 8, 8, 2, lut, 0, half, SDIV, HDIV, CTZ)
     opened_patch(bgr, 0, 0, 8, 8, lut, 0, half, SDIV, HDIV, CTZ)
+    gate_count(bgr, 0, 0, 8, 8, lut, 0, SDIV, HDIV)

@@ -17,7 +17,9 @@ import numpy as np
 from handrecon.markers.detect import Blob, clip_box
 from handrecon.markers.look import cut_template, find_template
 from handrecon.markers.search import plane_mask
+from handrecon.markers.search_scan import HDIV, SDIV, gate_count
 from handrecon.stereo.rectify import Rectifier
+from handrecon.tracking.projection import RawProjector
 from handrecon.tracking.state import MarkerTrack, TrackerConfig
 
 MIN_LOOK_SCORE = 0.8  # agreement with the marker's kept look (see find_template)
@@ -27,19 +29,22 @@ LOOK_FRAMES = 150
 
 
 def find_by_look(track: MarkerTrack, v: int, blob: Blob, images, rect: Rectifier, pred: np.ndarray,
-                 cfg: TrackerConfig, lut: np.ndarray, frame: int) -> Blob | None:
+                 cfg: TrackerConfig, lut: np.ndarray, frame: int, projector: RawProjector | None = None
+                 ) -> Blob | None:
     """The marker in the view other than ``v`` (raw (H, W, 3) images of both views), on the
     epipolar row of ``blob`` (view ``v``'s clean measurement), near the disparity of the
     predicted position ``pred`` (3,) mm; None when its look does not match there."""
     depth = float((pred @ rect.R1.T)[2])
     return find_on_row(track, v, blob, images, rect, depth, 0.5 * cfg.motion_gate(track.since + 1), cfg, lut,
-                       frame)
+                       frame, projector)
 
 
 def find_on_row(track: MarkerTrack, v: int, blob: Blob, images, rect: Rectifier, depth: float, depth_tol: float,
-                cfg: TrackerConfig, lut: np.ndarray, frame: int) -> Blob | None:
+                cfg: TrackerConfig, lut: np.ndarray, frame: int, projector: RawProjector | None = None
+                ) -> Blob | None:
     """The marker in the view other than ``v`` by its look, on the epipolar row of
-    ``blob`` (view ``v``'s measurement) at ``depth`` +- ``depth_tol`` mm (rectified Z)."""
+    ``blob`` (view ``v``'s measurement) at ``depth`` +- ``depth_tol`` mm (rectified Z).
+    ``projector``: the tracker's compiled one, to map the row's point back to raw px."""
     o = 1 - v
     vo, vv = track.views[o], track.views[v]
     img = images[o]
@@ -51,7 +56,6 @@ def find_on_row(track: MarkerTrack, v: int, blob: Blob, images, rect: Rectifier,
     fb = rect.focal * rect.baseline
     d = rect.max_disparity_sign() * fb / depth  # x_left - x_right at that depth
     x = pr[0] - d if v == 0 else pr[0] + d
-    guess = to_raw_o(np.array([[x, pr[1]]]))[0]
     # How far the disparity can be off: the depth tolerance, as px.
     span = fb / (depth * depth) * depth_tol
     search = int(min(max(3.0, span), 0.35 * abs(d))) + 2
@@ -61,11 +65,17 @@ def find_on_row(track: MarkerTrack, v: int, blob: Blob, images, rect: Rectifier,
     # The ball must be mostly of its colour about there: a view the marker hides from has
     # too few such pixels, and the look's search (~0.25 ms) is spared.
     half = 0.9 * r + search + 2
+    guess = _raw_guess(projector, o, x, float(pr[1]), half)
+    if guess is None:
+        guess = to_raw_o(np.array([[x, pr[1]]]))[0]
     x0, y0, x1, y1 = clip_box(guess[0] - half, guess[1] - half, guess[0] + half + 1, guess[1] + half + 1, W, H)
     if x1 - x0 < 4 or y1 - y0 < 4:
         return None
-    near = plane_mask(cv2.cvtColor(img[y0:y1, x0:x1], cv2.COLOR_BGR2HSV), lut, vo.bit, 0)
-    if cv2.countNonZero(near) < 0.5 * math.pi * (0.9 * r) ** 2:
+    if img.flags.c_contiguous:  # one compiled pass (markers.search_scan)
+        near = gate_count(img, x0, y0, x1 - x0, y1 - y0, lut.reshape(256, 3), vo.bit, SDIV, HDIV)
+    else:
+        near = cv2.countNonZero(plane_mask(cv2.cvtColor(img[y0:y1, x0:x1], cv2.COLOR_BGR2HSV), lut, vo.bit, 0))
+    if near < 0.5 * math.pi * (0.9 * r) ** 2:
         return None
     # Its own look in that view, from its last clean frame there; failing that, its look
     # in the other view now: the two views see the ball some degrees apart, so the
@@ -87,6 +97,28 @@ def find_on_row(track: MarkerTrack, v: int, blob: Blob, images, rect: Rectifier,
     rr = math.sqrt(area / math.pi)
     return Blob(uv, (float(uv[0]), float(uv[1])), area, rr,
                 (int(uv[0] - rr), int(uv[1] - rr), int(2 * rr) + 1, int(2 * rr) + 1), found_by="look")
+
+
+_CLEAR_PX = 1e-6  # far beyond the compiled mapping's rounding (~1e-10 px) from OpenCV's
+
+
+def _raw_guess(projector: RawProjector | None, o: int, x: float, y: float, half: float) -> np.ndarray | None:
+    """Raw px (2,) of rectified px (x, y) of view ``o`` by the compiled mapping, where it
+    decides what the rectifier's (OpenCV's) would: the guess is only ever used through
+    whole pixels (the colour check's box, ``guess`` +- ``half`` through int and ceil; the
+    look's search centre, rounded), and each of them is taken only where it lies further
+    than :data:`_CLEAR_PX` from where it would flip. None otherwise (the caller asks the
+    rectifier)."""
+    uv = None if projector is None else projector.unrectified(o, x, y)
+    if uv is None:
+        return None
+    for c in uv:
+        if not math.isfinite(c):
+            return None
+        for e in (c - half, c + half + 1, c + 0.5):  # int / ceil / round's boundaries
+            if not abs(e - round(e)) > _CLEAR_PX:
+                return None
+    return np.array(uv)
 
 
 def find_near_prediction(track: MarkerTrack, v: int, image: np.ndarray, guess: np.ndarray, rect: Rectifier,

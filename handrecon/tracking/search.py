@@ -38,9 +38,43 @@ def _ball_cells(n: int) -> np.ndarray:
 _BALL_CELLS = _ball_cells(5)
 
 
+_BALL_GRIDS: dict[float, np.ndarray] = {}  # by radius: a lost marker's gate takes a few values
+
+
+def _ball_grid(radius: float) -> np.ndarray:
+    """(K, 3) mm: a 5 x 5 x 5 grid spanning a ball of ``radius`` about the origin."""
+    grid = _BALL_GRIDS.get(radius)
+    if grid is None:
+        if len(_BALL_GRIDS) > 64:
+            _BALL_GRIDS.clear()
+        grid = _BALL_GRIDS[radius] = np.linspace(-radius, radius, 5)[_BALL_CELLS]
+    return grid
+
+
 def _ball(centre: np.ndarray, radius: float) -> np.ndarray:
     """(K, 3) mm: a 5 x 5 x 5 grid spanning a ball, for projecting a search region."""
-    return centre + np.linspace(-radius, radius, 5)[_BALL_CELLS]
+    return centre + _ball_grid(radius)
+
+
+@kernel
+def _near_with_ball(reach: np.ndarray, pred: np.ndarray, gate: float,
+                    grid: np.ndarray) -> np.ndarray:  # pragma: no cover (compiled)
+    """The rows of ``reach`` (N, 3) mm within ``gate`` mm of ``pred`` (3,) (numpy's norm:
+    the same squares, sums and square root), then ``pred`` + each row of ``grid`` (K, 3);
+    (0, 3) when no row is within it. One pass instead of the norm, mask, vstack and add."""
+    n, kb = reach.shape[0], grid.shape[0]
+    out = np.empty((n + kb, 3))
+    k = 0
+    for i in range(n):
+        dx, dy, dz = reach[i, 0] - pred[0], reach[i, 1] - pred[1], reach[i, 2] - pred[2]
+        if np.sqrt(dx * dx + dy * dy + dz * dz) <= gate:
+            out[k, 0], out[k, 1], out[k, 2] = reach[i, 0], reach[i, 1], reach[i, 2]
+            k += 1
+    if k == 0:
+        return out[:0]
+    for j in range(kb):
+        out[k + j, 0], out[k + j, 1], out[k + j, 2] = pred[0] + grid[j, 0], pred[1] + grid[j, 1], pred[2] + grid[j, 2]
+    return out[:k + kb]
 
 
 def region_points(track: MarkerTrack, reach_points: np.ndarray | None, others: list[np.ndarray],
@@ -52,10 +86,12 @@ def region_points(track: MarkerTrack, reach_points: np.ndarray | None, others: l
     if pred is not None:
         gate = cfg.motion_gate(track.since + 1)
         if reach_points is not None:
-            near = reach_points[np.linalg.norm(reach_points - pred, axis=1) <= gate]
-            # A cut-down set thinner than its grid would miss what lies between the grid's
-            # points: the prediction's own ball, a grid step across, covers that.
-            return np.vstack([near, _ball(pred, min(gate, _GRID_STEP_MM))]) if len(near) else reach_points
+            # The set's points within the gate of the prediction; a cut-down set thinner
+            # than its grid would miss what lies between the grid's points: the
+            # prediction's own ball, a grid step across, covers that.
+            near = _near_with_ball(np.ascontiguousarray(reach_points, np.float64), np.asarray(pred, np.float64),
+                                   float(gate), _ball_grid(min(gate, _GRID_STEP_MM)))
+            return near if len(near) else reach_points
         return _ball(pred, gate)
     if reach_points is not None:
         return reach_points
@@ -104,6 +140,7 @@ def warm_up() -> None:
     region's extent, the one-plane gate (:mod:`handrecon.markers.search`) and the look's
     bound (:mod:`handrecon.markers.look`), with the array types they get."""
     _extent(np.zeros((1, 2)), np.empty(4))
+    _near_with_ball(np.zeros((2, 3)), np.zeros(3), 1.0, np.zeros((2, 3)))
     marker_search_warm_up()
     look_warm_up()
 

@@ -287,7 +287,7 @@ class StereoTracker:
             # Not where the other view simply lost it (hidden there): no look to find.
             if blobs[o] is None and ws[o] is None:
                 continue
-            hit = find_by_look(t, v, blobs[v], images, self.rect, pred, self.cfg, self.lut, self.frame)
+            hit = find_by_look(t, v, blobs[v], images, self.rect, pred, self.cfg, self.lut, self.frame, self.projector)
             if hit is not None:
                 pair = [None, None]
                 pair[v], pair[o] = blobs[v], hit
@@ -305,7 +305,8 @@ class StereoTracker:
             # One view's look found it: in the other it lies on that one's epipolar row.
             for v in (0, 1):
                 if hits[v] is not None and hits[1 - v] is None:
-                    hit = find_by_look(t, v, hits[v], images, self.rect, pred, self.cfg, self.lut, self.frame)
+                    hit = find_by_look(t, v, hits[v], images, self.rect, pred, self.cfg, self.lut, self.frame,
+                                       self.projector)
                     if hit is not None:
                         pair = (hits[v], hit) if v == 0 else (hit, hits[v])
                         d = self._judge_one(t, pair[0], pair[1], scene, "look")
@@ -430,7 +431,7 @@ class StereoTracker:
                 if looks_like(t, v, images[v], b.uv, self.frame) is False:
                     continue  # a piece of something of its colour, not the ball
                 hit = find_on_row(t, v, b, images, self.rect, depth, 0.5 * self.cfg.hand_span_mm, self.cfg,
-                                  self.lut, self.frame)
+                                  self.lut, self.frame, self.projector)
                 if hit is None:
                     continue
                 pair = (b, hit) if v == 0 else (hit, b)
