@@ -141,15 +141,15 @@ def unpack(p, w):  # pragma: no cover (compiled)
 
 
 @kernel
-def _rows(p, w, k, erode):  # pragma: no cover (compiled)
+def _rows(p, w, k, erode, out):  # pragma: no cover (compiled)
     """Each packed row (w pixels) eroded (AND; beyond the row: set) or dilated (OR;
-    beyond the row: unset) over columns -k..k, 0 <= k < 64; zero beyond w."""
+    beyond the row: unset) over columns -k..k, 0 <= k < 64, into ``out`` (as ``p``);
+    zero beyond w."""
     h, nw = p.shape
     ones = ~np.uint64(0)
     fill = ones if erode else np.uint64(0)
     tail = w - 64 * (nw - 1)  # pixels in the last word
     last = ones if tail == 64 else (np.uint64(1) << np.uint64(tail)) - np.uint64(1)
-    out = np.empty((h, nw), np.uint64)
     row = np.empty(nw + 2, np.uint64)  # the row with a word of border either side
     for y in range(h):
         row[0] = fill
@@ -170,7 +170,6 @@ def _rows(p, w, k, erode):  # pragma: no cover (compiled)
                     acc |= right | left
             out[y, i] = acc
         out[y, nw - 1] &= last
-    return out
 
 
 @kernel
@@ -185,12 +184,12 @@ def _morph(p, w, half, erode):  # pragma: no cover (compiled)
     for i in range(len(half)):
         kmax = max(kmax, half[i])
     rows = np.empty((kmax + 1, h, nw), np.uint64)  # per half-width, the rows' result
-    done = np.zeros(kmax + 1, np.bool_)
+    done = np.zeros(kmax + 1, np.uint8)
     for i in range(len(half)):
         k = half[i]
         if not done[k]:
-            rows[k] = _rows(p, w, k, erode)
-            done[k] = True
+            _rows(p, w, k, erode, rows[k])
+            done[k] = 1
     out = np.empty((h, nw), np.uint64)
     for y in range(h):
         for i in range(nw):
@@ -282,7 +281,9 @@ def label_box(p, w, box_blocks, table):  # pragma: no cover (compiled)
         by0, by1 = min(by0, runs[i, 0]), max(by1, runs[i, 0])
         bx0, bx1 = min(bx0, runs[i, 1]), max(bx1, runs[i, 2])
     ox, oy = (bx0, by0) if box_blocks else (0, 0)
-    parent = np.arange(nr, dtype=np.int64)
+    parent = np.empty(nr, np.int64)
+    for i in range(nr):
+        parent[i] = i
     for y in range(1, h):
         for i in range(first[y], first[y + 1]):
             s, e = runs[i, 1], runs[i, 2]
@@ -294,7 +295,9 @@ def label_box(p, w, box_blocks, table):  # pragma: no cover (compiled)
                     elif b < a:
                         parent[a] = b
     nbx = (bx1 - ox) // 2 + 1
-    key = np.full(nr, (h + 2) * (nbx + 1), np.int64)
+    key = np.empty(nr, np.int64)
+    for i in range(nr):
+        key[i] = (h + 2) * (nbx + 1)
     for i in range(nr):
         root = _find(parent, i)
         k = ((runs[i, 0] - oy) // 2) * nbx + (runs[i, 1] - ox) // 2
@@ -306,13 +309,18 @@ def label_box(p, w, box_blocks, table):  # pragma: no cover (compiled)
         if parent[i] == i:
             roots[n] = i
             n += 1
-    rk = np.empty(n, np.int64)
-    for k in range(n):
-        rk[k] = key[roots[k]]
-    order = np.argsort(rk, kind="mergesort")
+    # Blobs by key (insertion sort: a handful of blobs, and numba's argsort costs seconds
+    # of compilation); keys are distinct, each block holding one blob's first pixel.
+    for k in range(1, n):
+        r = roots[k]
+        j = k - 1
+        while j >= 0 and key[roots[j]] > key[r]:
+            roots[j + 1] = roots[j]
+            j -= 1
+        roots[j + 1] = r
     final = np.zeros(nr, np.int64)
     for k in range(n):
-        final[roots[order[k]]] = k + 1
+        final[roots[k]] = k + 1
     bw, bh = bx1 - bx0 + 1, by1 - by0 + 1
     labels = np.zeros((bh, bw), np.int32)
     st = np.zeros((n + 1, 5), np.int64)
@@ -323,7 +331,8 @@ def label_box(p, w, box_blocks, table):  # pragma: no cover (compiled)
     for i in range(nr):
         k = final[_find(parent, i)]
         y, s, e = runs[i, 0] - by0, runs[i, 1] - bx0, runs[i, 2] - bx0
-        labels[y, s:e + 1] = k
+        for x in range(s, e + 1):
+            labels[y, x] = k
         st[k, 0] = min(st[k, 0], s)
         st[k, 1] = min(st[k, 1], y)
         st[k, 2] = max(st[k, 2], e)
