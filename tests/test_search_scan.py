@@ -1,8 +1,9 @@
 """The search region's compiled scan (:mod:`handrecon.markers.search_scan`) against
-OpenCV's own functions: its HSV conversion on every 8-bit colour, its gate against
-cvtColor and the LUT gate, its morphology against erode / dilate / morphologyEx, its
-labelling against connectedComponentsWithStats (BBDT), and a lost marker's search through
-it against the same search through OpenCV's calls."""
+OpenCV's own functions: its gate against cvtColor and the LUT gate (the HSV conversion
+itself, :mod:`handrecon.markers.hsv`, is tested on every 8-bit colour in
+test_window_gate), its morphology against erode / dilate / morphologyEx, its labelling
+against connectedComponentsWithStats (BBDT), and a lost marker's search through it
+against the same search through OpenCV's calls."""
 
 from __future__ import annotations
 
@@ -15,12 +16,6 @@ from handrecon.markers.search import find_candidates
 from handrecon.markers.segment import channel_luts, gate_bits
 from handrecon.synth.scene import FINGERS
 from tracker_scenes import picked_model, sequence
-
-
-def test_hsv_is_opencvs_for_every_8_bit_colour() -> None:
-    a = np.arange(1 << 24, dtype=np.uint32)
-    img = np.stack([a & 255, (a >> 8) & 255, a >> 16], -1).astype(np.uint8).reshape(4096, 4096, 3)
-    assert np.array_equal(S.hsv_image(img, S.SDIV, S.HDIV), cv2.cvtColor(img, cv2.COLOR_BGR2HSV))
 
 
 def _masks(rng: np.random.Generator, n: int):
@@ -85,10 +80,10 @@ def test_gate_is_cvtcolor_and_the_lut_gate_on_every_step_th_pixel() -> None:
         sub = img[y:y + h:step, x:x + w:step]
         want = (gate_bits(cv2.cvtColor(np.ascontiguousarray(sub), cv2.COLOR_BGR2HSV), lut) >> bit) & 1
         ws = -(-w // step)
-        got = S.unpack(S._gate(img, x, y, -(-h // step), ws, step, lut3, bit, S.SDIV, S.HDIV), ws)
+        got = S.unpack(S._gate(img, x, y, -(-h // step), ws, step, lut3, bit), ws)
         assert np.array_equal(got, want)
         if step == 1:
-            assert S.gate_count(img, x, y, w, h, lut3, bit, S.SDIV, S.HDIV) == cv2.countNonZero(want)
+            assert S.gate_count(img, x, y, w, h, lut3, bit) == cv2.countNonZero(want)
 
 
 def test_a_lost_markers_search_is_the_one_opencvs_calls_give() -> None:

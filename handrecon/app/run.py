@@ -254,8 +254,8 @@ def run_loop(left: str, right: str, calib: Path, colors: Path, hand: Path | None
             print("warning: nothing will be shown or written (no display, and no --points, "
                   "--video, --png-dir or stream): only the summary at the end", file=sys.stderr)
         if not compiled_before("window_gate", "window_blobs", "camshift", "blob_label", "limb", "blob_moments",
-                               "look", "search", "projection", "reproject", "track_shift", "offset_kernels",
-                               "finger_ik", "palm_residuals"):
+                               "look", "search", "search_scan", "projection", "reproject", "undistort",
+                               "track_shift", "offset_kernels", "finger_ik", "palm_residuals"):
             print("compiling the tracking and IK kernels (the first run of this version only, ~40 s)",
                   file=sys.stderr)
         if not stereo.is_live and offset_ms is None:

@@ -69,10 +69,14 @@ if not numba.config.CACHE_DIR:  # a folder the user chose stands
     numba.config.CACHE_DIR = _cache_dir() or ""
 
 
-def kernel(fn: Callable) -> Callable:
-    """Compile ``fn`` (nopython, cached, releases the GIL: trackers may run side by side)."""
-    return numba.njit(cache=bool(numba.config.CACHE_DIR), nogil=True, fastmath=False,
-                      error_model="numpy")(fn)
+def kernel(fn: Callable | None = None, *, inline: bool = False) -> Callable:
+    """Compile ``fn`` (nopython, cached, releases the GIL: trackers may run side by side).
+    ``@kernel(inline=True)``: a small helper other kernels inline where they call it (its
+    arithmetic then vectorises with the caller's loop)."""
+    def compile_(f: Callable) -> Callable:
+        return numba.njit(cache=bool(numba.config.CACHE_DIR), nogil=True, fastmath=False,
+                          error_model="numpy", inline="always" if inline else "never")(f)
+    return compile_ if fn is None else compile_(fn)
 
 
 @intrinsic

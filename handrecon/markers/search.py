@@ -21,7 +21,7 @@ import numpy as np
 
 from handrecon.core.jit import kernel
 from handrecon.markers.colors import ColorModel
-from handrecon.markers.search_scan import CTZ, HDIV, SDIV, coarse_patches, opened_patch, row_halves
+from handrecon.markers.search_scan import CTZ, coarse_patches, opened_patch, row_halves
 from handrecon.markers.search_scan import warm_up as _warm_scan
 from handrecon.markers.segment import (blob_stats, channel_luts, fns_bits, forward_neighbour_filter, gate_bits,
                                        ring_fraction, skin_mask, words_per_row)
@@ -153,7 +153,7 @@ def _colour_patches(bgr: np.ndarray, model: ColorModel, names: list[str], lut: n
     all_names = model.all_names()
     if len(names) == 1 and origin is not None:  # one plane, compiled (search_scan)
         n, stats = coarse_patches(origin[0], int(origin[1]), int(origin[2]), W, H, step, _lut3(lut),
-                                  all_names.index(names[0]), _HALVES[3], SDIV, HDIV, CTZ)
+                                  all_names.index(names[0]), _HALVES[3], CTZ)
     else:
         small = _every(bgr, step)
         want = 0
@@ -276,8 +276,7 @@ def _scanned_blobs(bgr: np.ndarray, region: tuple[int, int, int, int], lut: np.n
     :func:`blobs` judges them, in the image's pixels."""
     rx, ry, rw, rh = (int(c) for c in region)
     rw, rh = min(rw, bgr.shape[1] - rx), min(rh, bgr.shape[0] - ry)  # as a crop of the image clips it
-    n, lab, stats, cents, (bx, by, _, _) = opened_patch(bgr, rx, ry, rw, rh, _lut3(lut), bit, _HALVES[k], SDIV,
-                                                        HDIV, CTZ)
+    n, lab, stats, cents, (bx, by, _, _) = opened_patch(bgr, rx, ry, rw, rh, _lut3(lut), bit, _HALVES[k], CTZ)
     cs = _judged(n, lab, stats, cents, bx, by, max_n, 8, max(3.0, 0.9 * k), radius)
     for c in cs:  # (the same float steps as the crop's search moved to the image)
         c.uv = c.uv + (rx, ry)

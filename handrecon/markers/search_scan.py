@@ -5,11 +5,11 @@ Why: a search region's coarse gate and each of its colour patches were half a do
 OpenCV calls (cvtColor, the gate, dilate or morphologyEx, connectedComponentsWithStats),
 each paying ~5-60 us of fixed cost on masks of a few thousand pixels. The same steps as
 plain loops cost their pixels. Every step gives OpenCV's exact output (tests compare
-them): the HSV conversion is OpenCV's integer one (8-bit, hue 0-180, its rounded
-reciprocal tables), the morphology treats pixels beyond the mask as OpenCV's default
-border does (not there), and blobs are numbered as OpenCV's block-based labelling
-(BBDT, :func:`handrecon.markers.segment.blob_stats`) numbers them: by the first 2 x 2
-block of the labelled box, in raster order of blocks, that holds a pixel of theirs.
+them): the HSV conversion is OpenCV's integer one (:mod:`.hsv`), the morphology treats
+pixels beyond the mask as OpenCV's default border does (not there), and blobs are
+numbered as OpenCV's block-based labelling (BBDT,
+:func:`handrecon.markers.segment.blob_stats`) numbers them: by the first 2 x 2 block of
+the labelled box, in raster order of blocks, that holds a pixel of theirs.
 """
 
 from __future__ import annotations
@@ -18,95 +18,32 @@ import cv2
 import numpy as np
 
 from handrecon.core.jit import kernel
-
-_HSV_SHIFT = 12
-
-
-def _hsv_tables() -> tuple[np.ndarray, np.ndarray]:
-    """OpenCV's 8-bit BGR -> HSV reciprocals: (256,) int64 saturation and (256,) int64
-    hue (range 180) tables, rounded to nearest as its saturate_cast does."""
-    i = np.arange(1, 256, dtype=np.float64)
-    sdiv, hdiv = np.zeros(256, np.int64), np.zeros(256, np.int64)
-    sdiv[1:] = np.rint((255 << _HSV_SHIFT) / i)
-    hdiv[1:] = np.rint((180 << _HSV_SHIFT) / (6.0 * i))
-    return sdiv, hdiv
-
-
-SDIV, HDIV = _hsv_tables()
-
+from handrecon.markers.hsv import hsv_of
 
 @kernel
-def hsv_pixel(b, g, r, sdiv, hdiv):  # pragma: no cover (compiled)
-    """(h, s, v) of one 8-bit BGR pixel exactly as cv2.COLOR_BGR2HSV gives it."""
-    b, g, r = np.int64(b), np.int64(g), np.int64(r)
-    v = max(b, g, r)
-    diff = v - min(b, g, r)
-    s = (diff * sdiv[v] + (1 << (_HSV_SHIFT - 1))) >> _HSV_SHIFT
-    if v == r:
-        h = g - b
-    elif v == g:
-        h = b - r + 2 * diff
-    else:
-        h = r - g + 4 * diff
-    h = (h * hdiv[diff] + (1 << (_HSV_SHIFT - 1))) >> _HSV_SHIFT
-    if h < 0:
-        h += 180
-    return h, s, v
-
-
-@kernel
-def hsv_image(bgr, sdiv, hdiv):  # pragma: no cover (compiled)
-    """(H, W, 3) uint8 HSV of an (H, W, 3) uint8 BGR image (cv2.COLOR_BGR2HSV's output;
-    for the test that holds the conversion to it)."""
-    h_, w_ = bgr.shape[:2]
-    out = np.empty((h_, w_, 3), np.uint8)
-    for y in range(h_):
-        for x in range(w_):
-            h, s, v = hsv_pixel(bgr[y, x, 0], bgr[y, x, 1], bgr[y, x, 2], sdiv, hdiv)
-            out[y, x, 0], out[y, x, 1], out[y, x, 2] = h, s, v
-    return out
-
-
-@kernel
-def _gate(bgr, x0, y0, h, w, step, lut, bit, sdiv, hdiv):  # pragma: no cover (compiled)
+def _gate(bgr, x0, y0, h, w, step, lut, bit):  # pragma: no cover (compiled)
     """(h, nw) uint64 packed rows (pixel j at bit j % 64 of word j // 64, zero beyond w):
     pixel (y0 + step i, x0 + step j) of the raw BGR image passes marker ``bit``'s gate
-    (the LUT of :func:`segment.channel_luts`, (256, 3)): its value, saturation and hue,
-    each as cv2.COLOR_BGR2HSV gives it (:func:`hsv_pixel`), tested in that order (most
-    pixels fail on the cheap first two)."""
+    (the LUT of :func:`segment.channel_luts`, (256, 3)) on its HSV as cv2.COLOR_BGR2HSV
+    gives it (:func:`handrecon.markers.hsv.hsv_of`)."""
     m = np.zeros((h, (w + 63) // 64), np.uint64)
     b8 = np.uint8(1 << bit)
-    half = 1 << (_HSV_SHIFT - 1)
+    i32 = np.int32
     for i in range(h):
         y = y0 + step * i
         for j in range(w):
             x = x0 + step * j
-            b, g, r = np.int64(bgr[y, x, 0]), np.int64(bgr[y, x, 1]), np.int64(bgr[y, x, 2])
-            v = max(b, g, r)
-            if not lut[v, 2] & b8:
-                continue
-            diff = v - min(b, g, r)
-            if not lut[(diff * sdiv[v] + half) >> _HSV_SHIFT, 1] & b8:
-                continue
-            if v == r:
-                hh = g - b
-            elif v == g:
-                hh = b - r + 2 * diff
-            else:
-                hh = r - g + 4 * diff
-            hh = (hh * hdiv[diff] + half) >> _HSV_SHIFT
-            if hh < 0:
-                hh += 180
-            if lut[hh, 0] & b8:
+            hh, s, v = hsv_of(i32(bgr[y, x, 0]), i32(bgr[y, x, 1]), i32(bgr[y, x, 2]))
+            if lut[v, 2] & b8 and lut[s, 1] & b8 and lut[hh, 0] & b8:
                 m[i, j >> 6] |= np.uint64(1) << np.uint64(j & 63)
     return m
 
 
 @kernel
-def gate_count(bgr, x0, y0, w, h, lut, bit, sdiv, hdiv):  # pragma: no cover (compiled)
+def gate_count(bgr, x0, y0, w, h, lut, bit):  # pragma: no cover (compiled)
     """How many pixels of the region (x0, y0, w, h) of the raw BGR image pass marker
     ``bit``'s gate (cvtColor, the LUT gate and countNonZero in one pass)."""
-    p = _gate(bgr, x0, y0, h, w, 1, lut, bit, sdiv, hdiv)
+    p = _gate(bgr, x0, y0, h, w, 1, lut, bit)
     n = 0
     for y in range(p.shape[0]):
         for i in range(p.shape[1]):
@@ -353,13 +290,13 @@ def label_box(p, w, box_blocks, table):  # pragma: no cover (compiled)
 
 
 @kernel
-def coarse_patches(bgr, x0, y0, w, h, step, lut, bit, cross, sdiv, hdiv, table):  # pragma: no cover (compiled)
+def coarse_patches(bgr, x0, y0, w, h, step, lut, bit, cross, table):  # pragma: no cover (compiled)
     """The coarse pass of a region search: marker ``bit``'s gate on every ``step``-th
     pixel of the region (x0, y0, w, h) of the raw BGR image, dilated by ``cross`` (the
     3 x 3 ellipse's row half-widths), labelled. Returns (n, (n, 5) stats x, y, w, h,
     area) in the sampled grid's pixels, as OpenCV gives them for the whole grid."""
     ws = -(-w // step)
-    m = _morph(_gate(bgr, x0, y0, -(-h // step), ws, step, lut, bit, sdiv, hdiv), ws, cross, False)
+    m = _morph(_gate(bgr, x0, y0, -(-h // step), ws, step, lut, bit), ws, cross, False)
     n, _, stats, _, (bx, by, _, _) = label_box(m, ws, False, table)
     for k in range(1, n):
         stats[k, 0] += bx
@@ -368,11 +305,11 @@ def coarse_patches(bgr, x0, y0, w, h, step, lut, bit, cross, sdiv, hdiv, table):
 
 
 @kernel
-def opened_patch(bgr, x0, y0, w, h, lut, bit, half, sdiv, hdiv, table):  # pragma: no cover (compiled)
+def opened_patch(bgr, x0, y0, w, h, lut, bit, half, table):  # pragma: no cover (compiled)
     """A patch of a region search at full resolution: marker ``bit``'s gate on the region
     (x0, y0, w, h) of the raw BGR image, opened (erosion, dilation) by the ellipse of
     row half-widths ``half``, labelled on its bounding box (:func:`label_box`)."""
-    g = _gate(bgr, x0, y0, h, w, 1, lut, bit, sdiv, hdiv)
+    g = _gate(bgr, x0, y0, h, w, 1, lut, bit)
     return label_box(_morph(_morph(g, w, half, True), w, half, False), w, True, table)
 
 
@@ -394,6 +331,6 @@ def warm_up() -> None:
     bgr = np.zeros((8, 8, 3), np.uint8)
     lut = np.zeros((256, 3), np.uint8)
     half = row_halves(cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3)))
-    coarse_patches(bgr, 0, 0, 8, 8, 2, lut, 0, half, SDIV, HDIV, CTZ)
-    opened_patch(bgr, 0, 0, 8, 8, lut, 0, half, SDIV, HDIV, CTZ)
-    gate_count(bgr, 0, 0, 8, 8, lut, 0, SDIV, HDIV)
+    coarse_patches(bgr, 0, 0, 8, 8, 2, lut, 0, half, CTZ)
+    opened_patch(bgr, 0, 0, 8, 8, lut, 0, half, CTZ)
+    gate_count(bgr, 0, 0, 8, 8, lut, 0)

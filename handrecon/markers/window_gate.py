@@ -36,6 +36,7 @@ import cv2
 import numpy as np
 
 from handrecon.core.jit import kernel
+from handrecon.markers.hsv import hsv_of
 from handrecon.markers.segment import fns_bits, shift_bits
 
 Box = tuple[int, int, int, int]  # x0, y0, x1, y1 px, end exclusive
@@ -43,10 +44,6 @@ Box = tuple[int, int, int, int]  # x0, y0, x1, y1 px, end exclusive
 _GAP = 4  # zero columns between windows in the tile (the layout limb_centres' rounding saw)
 _KMAX = 7  # the largest opening the ellipse table holds unless a call asks for more
 
-# OpenCV's 8-bit BGR2HSV (imgproc, color_hsv) is fixed point with hsv_shift 12:
-# S = (diff * sdiv[v] + 2^11) >> 12 and H = (sector difference * hdiv[diff] + 2^11) >> 12,
-# its tables sdiv[v] = round((255 << 12) / v) and hdiv[d] = round((180 << 12) / (6 d)), 0 at 0.
-_HSV_SHIFT = 12
 
 
 @dataclass(slots=True)
@@ -194,29 +191,11 @@ _BYTES = np.array([sum(0xFF << (8 * t) for t in range(8) if b >> t & 1) for b in
 @kernel
 def bgr_hsv(src: np.ndarray, dst: np.ndarray, x0: int, x1: int) -> None:  # pragma: no cover (compiled)
     """dst's pixels x0..x1-1 = OpenCV's 8-bit ``COLOR_BGR2HSV`` of src's (both (3 n,)
-    uint8, pixels of 3 bytes; hue 0-179). OpenCV's table entries come from float32
-    divisions here, which vectorise where a lookup does not, rounded alike for every value
-    (the tests check that, and all 2^24 colours against ``cv2.cvtColor``)."""
-    i32 = np.int32  # every step cast back to 32 bits: numba's integers widen to 64 (half the lanes)
-    half, sh, one = i32(1 << (_HSV_SHIFT - 1)), i32(_HSV_SHIFT), i32(1)
+    uint8, pixels of 3 bytes; hue 0-179; :func:`handrecon.markers.hsv.hsv_of`)."""
+    i32 = np.int32
     px, out = src[3 * x0:3 * x1], dst[3 * x0:3 * x1]  # (a loop from 0 is what LLVM vectorises)
     for x in range(x1 - x0):
-        b, g, r = i32(px[3 * x]), i32(px[3 * x + 1]), i32(px[3 * x + 2])
-        v = max(b, max(g, r))
-        diff = i32(v - min(b, min(g, r)))
-        # sdiv[v], hdiv[diff] ((180 << 12) / 6 = 30 << 12); diff is 0 where v is, and the
-        # hue's difference where diff is, so 1 stands in for a divisor 0 (the tables' 0).
-        sdiv = i32(np.rint(np.float32(255 << _HSV_SHIFT) / np.float32(max(v, one))))
-        hdiv = i32(np.rint(np.float32(30 << _HSV_SHIFT) / np.float32(max(diff, one))))
-        s = i32(i32(i32(diff * sdiv) + half) >> sh)
-        if v == r:
-            h = i32(g - b)
-        elif v == g:
-            h = i32(i32(b - r) + i32(2 * diff))
-        else:
-            h = i32(i32(r - g) + i32(4 * diff))
-        h = i32(i32(i32(h * hdiv) + half) >> sh)
-        h = i32(h + i32(180)) if h < 0 else h
+        h, s, v = hsv_of(i32(px[3 * x]), i32(px[3 * x + 1]), i32(px[3 * x + 2]))
         out[3 * x], out[3 * x + 1], out[3 * x + 2] = np.uint8(h), np.uint8(s), np.uint8(v)
 
 

@@ -17,7 +17,7 @@ import numpy as np
 from handrecon.markers.detect import Blob, clip_box
 from handrecon.markers.look import cut_template, find_template
 from handrecon.markers.search import plane_mask
-from handrecon.markers.search_scan import HDIV, SDIV, gate_count
+from handrecon.markers.search_scan import gate_count
 from handrecon.stereo.rectify import Rectifier
 from handrecon.tracking.projection import RawProjector
 from handrecon.tracking.state import MarkerTrack, TrackerConfig
@@ -72,7 +72,7 @@ def find_on_row(track: MarkerTrack, v: int, blob: Blob, images, rect: Rectifier,
     if x1 - x0 < 4 or y1 - y0 < 4:
         return None
     if img.flags.c_contiguous:  # one compiled pass (markers.search_scan)
-        near = gate_count(img, x0, y0, x1 - x0, y1 - y0, lut.reshape(256, 3), vo.bit, SDIV, HDIV)
+        near = gate_count(img, x0, y0, x1 - x0, y1 - y0, lut.reshape(256, 3), vo.bit)
     else:
         near = cv2.countNonZero(plane_mask(cv2.cvtColor(img[y0:y1, x0:x1], cv2.COLOR_BGR2HSV), lut, vo.bit, 0))
     if near < 0.5 * math.pi * (0.9 * r) ** 2:
