@@ -256,7 +256,7 @@ def run_loop(left: str, right: str, calib: Path, colors: Path, hand: Path | None
         if not compiled_before("window_gate", "window_blobs", "camshift", "blob_label", "limb", "blob_moments",
                                "look", "search", "search_scan", "projection", "reproject", "undistort",
                                "track_shift", "offset_kernels", "finger_ik", "palm_residuals"):
-            print("compiling the tracking and IK kernels (the first run of this version only, ~40 s)",
+            print("compiling the tracking and IK kernels (the first run of this version only, ~55 s)",
                   file=sys.stderr)
         if not stereo.is_live and offset_ms is None:
             _read_offset_ahead(left, right, calibration, colour_model, hand_model, sync)
