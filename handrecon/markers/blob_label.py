@@ -21,7 +21,8 @@ from handrecon.core.jit import kernel
 
 
 @kernel
-def _root(parent, i):  # pragma: no cover (compiled)
+def find_root(parent, i):  # pragma: no cover (compiled)
+    """The root of label ``i`` in the union-find forest ``parent`` (paths halved on the way)."""
     while parent[i] != i:
         parent[i] = parent[parent[i]]
         i = parent[i]
@@ -92,7 +93,7 @@ def blob_runs(img, c, x0, y0, x1, y1, runs):  # pragma: no cover (compiled)
             runs[i, 3] = lab
             for j in range(first[y - 1] if y else 0, first[y] if y else 0):  # each run above it touches
                 if runs[j, 2] >= s - 1 and runs[j, 1] <= e + 1:
-                    a, b = _root(parent, lab), _root(parent, j + 1)
+                    a, b = find_root(parent, lab), find_root(parent, j + 1)
                     if a < b:  # the smaller root stays
                         parent[b] = a
                     elif b < a:
@@ -101,7 +102,7 @@ def blob_runs(img, c, x0, y0, x1, y1, runs):  # pragma: no cover (compiled)
     final = np.zeros(nr + 1, np.int64)
     n = 0
     for i in range(1, nr + 1):
-        r = _root(parent, i)
+        r = find_root(parent, i)
         if r == i:
             n += 1
             final[i] = n

@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 
 from handrecon.core.jit import kernel
+from handrecon.markers.blob_label import find_root
 from handrecon.markers.hsv import hsv_of
 
 @kernel
@@ -191,14 +192,6 @@ def _runs(p, w, table):  # pragma: no cover (compiled)
 
 
 @kernel
-def _find(parent, i):  # pragma: no cover (compiled)
-    while parent[i] != i:
-        parent[i] = parent[parent[i]]
-        i = parent[i]
-    return i
-
-
-@kernel
 def label_box(p, w, box_blocks, table):  # pragma: no cover (compiled)
     """8-connected blobs of packed rows (w pixels), labelled on their bounding box: (n
     with the background, (bh, bw) int32 labels over the box, (n, 5) int32 stats x, y, w,
@@ -226,7 +219,7 @@ def label_box(p, w, box_blocks, table):  # pragma: no cover (compiled)
             s, e = runs[i, 1], runs[i, 2]
             for j in range(first[y - 1], first[y]):  # the runs above it that touch it
                 if runs[j, 2] >= s - 1 and runs[j, 1] <= e + 1:
-                    a, b = _find(parent, i), _find(parent, j)
+                    a, b = find_root(parent, i), find_root(parent, j)
                     if a < b:
                         parent[b] = a
                     elif b < a:
@@ -236,7 +229,7 @@ def label_box(p, w, box_blocks, table):  # pragma: no cover (compiled)
     for i in range(nr):
         key[i] = (h + 2) * (nbx + 1)
     for i in range(nr):
-        root = _find(parent, i)
+        root = find_root(parent, i)
         k = ((runs[i, 0] - oy) // 2) * nbx + (runs[i, 1] - ox) // 2
         if k < key[root]:
             key[root] = k
@@ -266,7 +259,7 @@ def label_box(p, w, box_blocks, table):  # pragma: no cover (compiled)
     for k in range(1, n + 1):
         st[k, 0], st[k, 1] = bw, bh
     for i in range(nr):
-        k = final[_find(parent, i)]
+        k = final[find_root(parent, i)]
         y, s, e = runs[i, 0] - by0, runs[i, 1] - bx0, runs[i, 2] - bx0
         for x in range(s, e + 1):
             labels[y, x] = k
