@@ -1,6 +1,6 @@
-"""Rectifier.left/right remember each point's result: whatever mix of new and
-remembered points a call brings, its output equals OpenCV's own cv2.undistortPoints on
-the same points (the oracle), bit for bit."""
+"""Rectifier.left/right and its point lists (which look up the previous call's points):
+whatever mix of new and looked-up points a call brings, in whatever batch, its output
+equals OpenCV's own cv2.undistortPoints on the same points (the oracle), bit for bit."""
 
 import cv2
 import numpy as np
@@ -19,7 +19,7 @@ def _rig_rectifier():
     return Rectifier(K1, D1, R1, P1, K2, D2, R2, P2, Q)
 
 
-def test_remembered_points_give_opencvs_result_in_any_batch():
+def test_points_give_opencvs_result_in_any_batch():
     rect = _rig_rectifier()
     rng = np.random.default_rng(5)
     seen = rng.uniform([0, 0], [640, 480], (40, 2))
@@ -35,7 +35,7 @@ def test_remembered_points_give_opencvs_result_in_any_batch():
         seen = np.concatenate([seen, fresh])[-60:]
 
 
-def test_the_views_remember_apart_and_empty_input_is_empty():
+def test_the_views_map_apart_and_empty_input_is_empty():
     rect = _rig_rectifier()
     p = np.array([[200.0, 150.0]])
     left, right = rect.left(p), rect.right(p)
