@@ -31,6 +31,19 @@ _K0, _RR0, _ITER, _EPS = 6, 20, 29, 30
 _N_PARAMS = 31
 
 
+def lens_coefficients(D: np.ndarray) -> np.ndarray | None:
+    """OpenCV's distortion vector ``D`` as its 14 coefficients (k1 k2 p1 p2 k3 k4 k5 k6
+    s1 s2 s3 s4 tau_x tau_y; (14,) float64, zeros where ``D`` is shorter), or None for a
+    length OpenCV does not take or a tilted sensor (tau != 0): the lens model the compiled
+    mappings (this module's and :mod:`handrecon.tracking.projection`'s) hold."""
+    d = np.asarray(D, np.float64).ravel()
+    if d.size not in (4, 5, 8, 12, 14):
+        return None
+    k = np.zeros(14)
+    k[:d.size] = d
+    return None if k[12] != 0 or k[13] != 0 else k
+
+
 def view_params(K: np.ndarray, D: np.ndarray, R: np.ndarray, P: np.ndarray,
                 criteria: tuple[int, int, float]) -> np.ndarray | None:
     """One view's constants for :func:`undistort` ((31,) float64), or None where the
@@ -40,12 +53,8 @@ def view_params(K: np.ndarray, D: np.ndarray, R: np.ndarray, P: np.ndarray,
     if kind != (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS) or count < 1:
         return None
     A = np.asarray(K, np.float64).reshape(3, 3)
-    d = np.asarray(D, np.float64).ravel()
-    if d.size not in (4, 5, 8, 12, 14):
-        return None
-    k = np.zeros(14)
-    k[:d.size] = d
-    if k[12] != 0 or k[13] != 0:
+    k = lens_coefficients(D)
+    if k is None:
         return None
     RR = cv2.gemm(np.ascontiguousarray(np.asarray(P, np.float64)[:, :3]),
                   np.ascontiguousarray(np.asarray(R, np.float64).reshape(3, 3)), 1.0, None, 0.0)

@@ -19,6 +19,7 @@ import numpy as np
 
 from handrecon.core.jit import kernel
 from handrecon.stereo.rectify import Rectifier
+from handrecon.stereo.undistort import lens_coefficients
 
 
 @kernel
@@ -118,11 +119,10 @@ def _lens_views(rect: Rectifier) -> list[tuple] | None:
     lens model beyond the module doc's."""
     views = []
     for K, D, R, P in ((rect.K1, rect.D1, rect.R1, rect.P1), (rect.K2, rect.D2, rect.R2, rect.P2)):
-        d = np.asarray(D, np.float64).ravel()
-        if d.size not in (4, 5, 8, 12, 14) or (d.size == 14 and np.any(d[12:] != 0)):
+        k = lens_coefficients(D)
+        if k is None:
             return None
-        d12 = np.zeros(12)
-        d12[:min(12, d.size)] = d[:12]
+        d12 = np.ascontiguousarray(k[:12])
         P = np.asarray(P, np.float64)
         off = np.linalg.solve(P[:, :3], P[:, 3])
         views.append((np.ascontiguousarray(R, np.float64), off, np.ascontiguousarray(K, np.float64), d12,
