@@ -20,7 +20,6 @@ and per-finger angles give all joints, with the start pose exactly as the solver
 from __future__ import annotations
 
 import math
-import operator
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -163,30 +162,26 @@ class HandSolver:
         # ``used``: also NaN where the tip was predicted, not measured).
         pts: dict[str, np.ndarray | None] = {}
         flat: list[float] = []
-        for f in FINGERS:
+        used_flat: list[float] | None = None
+        key = []
+        for i, f in enumerate(FINGERS):
             p = tips.get(f)
-            if type(p) is np.ndarray and p.dtype is _F64 and p.shape == (3,):
+            if type(p) is np.ndarray and p.shape == (3,) and p.dtype == np.float64:
                 xyz = p.tolist()
                 x, y, z = xyz
-                if (x - x) + (y - y) + (z - z) == 0.0:  # x - x: 0.0 when finite, else NaN
-                    pts[f] = p
-                    flat += xyz
-                    continue
-            elif p is not None:
+                # x - x is 0.0 exactly for a finite x, NaN for inf or NaN.
+                if (x - x) + (y - y) + (z - z) != 0.0:
+                    p = xyz = None
+            else:
                 p = _as_point(p)
-                if p is not None:
-                    pts[f] = p
-                    flat += p.tolist()
-                    continue
-            pts[f] = None
-            flat += _NAN3
-        key = tuple(map(operator.is_not, pts.values(), _NONE5))  # which tips there are
-        used_flat = None  # the palm's rows: NaN also where a tip was predicted, not measured
-        if measured is not None:
-            for i, f in enumerate(FINGERS):
-                if key[i] and f not in measured:
-                    used_flat = used_flat or flat.copy()
-                    used_flat[3 * i:3 * i + 3] = _NAN3
+                xyz = p.tolist() if p is not None else None
+            pts[f] = p
+            key.append(p is not None)
+            flat.extend(xyz or _NAN3)
+            if measured is not None and p is not None and f not in measured and used_flat is None:
+                used_flat = flat[:-3] + list(_NAN3)
+            elif used_flat is not None:
+                used_flat.extend(xyz if (xyz is not None and f in measured) else _NAN3)
         names = self.model.palm_markers
         if names:
             pm = palm_markers or {}
@@ -228,7 +223,7 @@ class HandSolver:
                 palm = self.palm.update_points(used, _NO_MARKS, 0, dt)
         else:
             palm = self.palm.pose
-        return self._solve(pts, tips5, palm, key)
+        return self._solve(pts, tips5, palm, tuple(key))
 
     def _still_frames(self) -> list[tuple[dict[str, np.ndarray], dict[str, np.ndarray]]] | None:
         """The window's frames that hold the start pose, or None if too few do.
@@ -277,16 +272,8 @@ class HandSolver:
                            method, joints, info)
         # moved: the seen fingers' (4, 3) joints back at the palm, in FINGERS order.
         rows = iter(palm.apply(joints[mask])) if moved else None
-        report = info.tolist()
-        if key == _ALL5:
-            cl, iters, codes, finite = tuple(zip(*report))[:4]
-            if not any(codes) and all(finite):
-                # The steady state: every finger seen, posed, unflagged (dicts built in C).
-                return HandPose(True, "ready", dict(zip(FINGERS, rows if moved else joints)),
-                                dict(zip(FINGERS, map(bool, cl))), dict(zip(FINGERS, map(int, iters))),
-                                dict.fromkeys(FINGERS, ""), palm)
         clamped, iterations, flags, out = {}, {}, {}, {}
-        for i, f, seen, (cl, iters, code, finite, tA, tB) in zip(range(5), FINGERS, key, report):
+        for i, f, seen, (cl, iters, code, finite, tA, tB) in zip(range(5), FINGERS, key, info.tolist()):
             if not seen:
                 clamped[f], iterations[f], flags[f], out[f] = False, 0, "not tracked", None
                 continue
@@ -400,9 +387,6 @@ _warm = False
 
 
 _NAN3 = (math.nan, math.nan, math.nan)
-_NONE5 = (None,) * 5
-_ALL5 = (True,) * 5
-_F64 = np.dtype(np.float64)  # an array's dtype is this very object unless unpickled (then _as_point)
 _NO_MARKS = np.empty((0, 3))
 
 
