@@ -18,6 +18,7 @@ import numpy as np
 
 from handrecon import FINGERS
 from handrecon.core.errors import HandreconError
+from handrecon.core.numeric import floats3
 
 PINCH_FINGERS = tuple(f for f in FINGERS if f != "thumb")
 
@@ -88,11 +89,11 @@ class PinchDetector:
         # is what a frame's pinch costs once the tracker's work has left the caches cold.
         lengths = None
         if thumb is not None:
-            tx, ty, tz = _floats(thumb)
+            tx, ty, tz = floats3(thumb)
             offsets = []
             for p in pts:
                 if p is not None:
-                    x, y, z = _floats(p)
+                    x, y, z = floats3(p)
                     offsets.append((x - tx, y - ty, z - tz))
             if offsets:
                 lengths = iter([d.dot(d) for d in np.array(offsets)])
@@ -119,9 +120,3 @@ class PinchDetector:
             active[f] = now
         return PinchState(active, gaps, started, ended)
 
-
-def _floats(p) -> list[float]:
-    """A (3,) point as three Python floats (the tracker's float64 arrays: tolist)."""
-    if type(p) is np.ndarray and p.dtype == np.float64:
-        return p.tolist()
-    return [float(v) for v in np.asarray(p, float).reshape(3)]
