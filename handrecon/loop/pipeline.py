@@ -68,6 +68,13 @@ class FrameResult:
         return sum(m.state == "tracked" for m in self.markers.values())
 
 
+def _result(o: StereoMarker | None) -> MarkerResult:
+    """The tracker's report of one marker as the frame's result (lost without a point)."""
+    if o is None or o.state == "lost" or o.xyz is None:
+        return MarkerResult("lost")
+    return MarkerResult(o.state, o.uv_left, o.uv_right, o.xyz, o.left.uv, o.left.window)
+
+
 def marker_bgr(model: ColorModel) -> dict[str, tuple[int, int, int]]:
     """A display colour per marker (BGR 0-255): the centre hue of its selected bins."""
     out = {}
@@ -190,18 +197,8 @@ class Pipeline:
 
     def _results(self, obs: dict[str, StereoMarker]) -> tuple[dict[str, MarkerResult], dict[str, MarkerResult]]:
         """Every finger's marker; each palm marker the tracker reported (hand.yaml's order)."""
-        out = {}
-        for f in FINGERS:
-            o = obs.get(f)
-            out[f] = (MarkerResult("lost") if o is None or o.state == "lost" or o.xyz is None
-                      else MarkerResult(o.state, o.uv_left, o.uv_right, o.xyz, o.left.uv, o.left.window))
-        palm = {}
-        for n in self.solver.model.palm_markers:
-            if n in obs:
-                o = obs[n]
-                palm[n] = (MarkerResult("lost") if o is None or o.state == "lost" or o.xyz is None
-                           else MarkerResult(o.state, o.uv_left, o.uv_right, o.xyz, o.left.uv, o.left.window))
-        return out, palm
+        palm = {n: _result(obs[n]) for n in self.solver.model.palm_markers if n in obs}
+        return {f: _result(obs.get(f)) for f in FINGERS}, palm
 
     def _articulate(self, markers: dict[str, MarkerResult], palm: dict[str, MarkerResult],
                     t: float) -> tuple[HandPose, dict[str, np.ndarray | None]]:
